@@ -1,0 +1,154 @@
+"""Planar forward kinematics: points on links, orientations, the tip h(q), Jacobians.
+
+Convention: an absolute orientation φ points along ``[sin φ, cos φ]`` (zero = +y, positive turns
+toward +x).  A soft link of length L bending by θ has chord length ``L·S(θ)`` with
+``S(θ) = sin(θ/2)/(θ/2)`` along ``φ + θ/2``; its point at arc fraction σ is the tip formula with
+``L → σL``, ``θ → σθ``.  Everything is smooth at θ = 0 (``S`` switches to its Taylor series
+there), so first and second derivatives stay finite and continuous.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .robot import Robot
+
+_SERIES_BELOW = 0.1  # |x| below which S(x) uses its Taylor series (truncation error < 1e-20)
+
+
+def chord_factor(x: Float[Array, "..."]) -> Float[Array, "..."]:
+    """``S(x) = sin(x/2)/(x/2)``, smooth with exact derivatives of every order at ``x = 0``."""
+    x2 = x * x
+    small = jnp.abs(x) < _SERIES_BELOW
+    # 1 - x²/24 + x⁴/1920 - x⁶/322560 + x⁸/92897280  (sin(y)/y with y = x/2)
+    series = 1.0 + x2 * (-1.0 / 24 + x2 * (1.0 / 1920 + x2 * (-1.0 / 322560 + x2 * (1.0 / 92897280))))
+    safe = jnp.where(small, 1.0, x)  # double-where: no 0/0 in the unused branch's derivative
+    direct = jnp.sin(safe / 2) / (safe / 2)
+    return jnp.where(small, series, direct)
+
+
+def _direction(phi):
+    return jnp.stack([jnp.sin(phi), jnp.cos(phi)], axis=-1)
+
+
+class Frames(NamedTuple):
+    """Base point and base orientation (after the joint) of every link, and the bending angles."""
+
+    base: Float[Array, "n_links 2"]
+    phi: Float[Array, " n_links"]
+    bend: Float[Array, " n_links"]  # θ for soft links, 0 for rigid ones
+    tip: Float[Array, " 2"]
+
+
+def link_frames(robot: Robot, q: Float[Array, " n"]) -> Frames:
+    """Walk the chain from the base: each link's base point, base orientation and bending."""
+    s = robot.structure
+    p = jnp.zeros(2, q.dtype)
+    phi = jnp.zeros((), q.dtype)
+    bases, phis, bends = [], [], []
+    for i in range(s.n_links):
+        if s.joint_var[i] >= 0:
+            phi = phi + q[s.joint_var[i]]
+        theta = q[s.bend_var[i]] if s.bend_var[i] >= 0 else jnp.zeros((), q.dtype)
+        bases.append(p)
+        phis.append(phi)
+        bends.append(theta)
+        p, phi = _point_on(robot, i, p, phi, theta, 1.0)
+    return Frames(jnp.stack(bases), jnp.stack(phis), jnp.stack(bends), p)
+
+
+def _point_on(robot: Robot, link: int, base, phi, theta, sigma):
+    """Point at arc fraction σ of ``link`` and its orientation there."""
+    L = robot.lengths[link]
+    if robot.structure.kinds[link] == "rigid":
+        return base + sigma * L * _direction(phi), phi
+    st = sigma * theta
+    return base + sigma * L * chord_factor(st) * _direction(phi + st / 2), phi + st
+
+
+def link_point(robot: Robot, q: Float[Array, " n"], link: int, sigma: float | Float[Array, ""]) -> Float[Array, " 2"]:
+    """Position of the point at arc fraction ``sigma`` ∈ [0, 1] of ``link`` (static index)."""
+    f = link_frames(robot, q)
+    return _point_on(robot, link, f.base[link], f.phi[link], f.bend[link], sigma)[0]
+
+
+def link_orientation(robot: Robot, q: Float[Array, " n"], link: int, sigma: float = 1.0) -> Float[Array, ""]:
+    """Absolute orientation at arc fraction ``sigma`` of ``link``."""
+    f = link_frames(robot, q)
+    return _point_on(robot, link, f.base[link], f.phi[link], f.bend[link], sigma)[1]
+
+
+def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sigmas: Float[Array, " k"]) -> Float[Array, "k 2"]:
+    """Several points at once: ``links`` static, ``sigmas`` an array (leaf) of arc fractions."""
+    f = link_frames(robot, q)
+    return jnp.stack(
+        [_point_on(robot, l, f.base[l], f.phi[l], f.bend[l], sigmas[k])[0] for k, l in enumerate(links)]
+    )
+
+
+def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
+    """The task-space tip position X = h(q)."""
+    return link_frames(robot, q).tip
+
+
+def tip_jacobian(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "2 n"]:
+    """J(q) = ∂h/∂q (forward-mode autodiff)."""
+    return jax.jacfwd(tip_position, argnums=1)(robot, q)
+
+
+def body_points(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "nb 2"]:
+    """Positions of the point masses, in the order of ``structure.point_bodies``.
+
+    Rigid links: centroid; soft links: centre of the chord (augmented formulation);
+    motors: the base point of their link; end effector: the tip.
+    """
+    s = robot.structure
+    f = link_frames(robot, q)
+    pts = []
+    for kind, i, _ in s.point_bodies:
+        if kind == "motor":
+            pts.append(f.base[i])
+        elif kind == "ee":
+            pts.append(f.tip)
+        elif s.kinds[i] == "rigid":
+            pts.append(_point_on(robot, i, f.base[i], f.phi[i], f.bend[i], 0.5)[0])
+        else:  # soft: centre of the chord = midpoint of base and tip
+            tip_i = _point_on(robot, i, f.base[i], f.phi[i], f.bend[i], 1.0)[0]
+            pts.append(0.5 * (f.base[i] + tip_i))
+    return jnp.stack(pts)
+
+
+def body_angles(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " nr"]:
+    """Absolute orientations of the rigid links that carry a rotational inertia."""
+    s = robot.structure
+    if not s.rotation_bodies:
+        return jnp.zeros((0,), q.dtype)
+    f = link_frames(robot, q)
+    return jnp.stack([f.phi[i] for i, _ in s.rotation_bodies])
+
+
+class BodyKinematics(NamedTuple):
+    """Per-body kinematic quantities at (q, q̇).
+
+    ``J`` is ∂x_b/∂q for every point mass; ``Jdot`` its time derivative along q̇ (so
+    ``Jdot @ v`` is the second derivative ∂²x_b[q̇, v]); ``Jr`` is the (constant) row
+    ∂φ_b/∂q of every rotational body.
+    """
+
+    x: Float[Array, "nb 2"]
+    J: Float[Array, "nb 2 n"]
+    Jdot: Float[Array, "nb 2 n"]
+    Jr: Float[Array, "nr n"]
+
+
+def body_kinematics(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> BodyKinematics:
+    """Positions, Jacobians and their time derivatives of every body, by forward-mode autodiff."""
+    pts = lambda q_: body_points(robot, q_)  # noqa: E731
+    jac = jax.jacfwd(pts)
+    J, Jdot = jax.jvp(jac, (q,), (qd,))  # one nested jvp: ∂J/∂q · q̇
+    Jr = jax.jacfwd(lambda q_: body_angles(robot, q_))(q)
+    return BodyKinematics(pts(q), J, Jdot, Jr)

@@ -1,0 +1,507 @@
+"""Robot description: a serial chain of rigid and constant-curvature soft links.
+
+A :class:`Robot` is an ``equinox.Module`` whose array leaves are the numeric parameters
+(lengths, physical parameters, actuator gains, gravity) and whose static part is a hashable
+:class:`RobotStructure` (link kinds, joint types, actuator groups, which physical parameter each
+body uses).  One compile therefore serves every parameter value, and a batch of robots is the
+same pytree with a leading axis on its leaves.
+
+Conventions (``shared/design/model_conventions.md``): links are numbered from the base; each link
+has a revolute (one configuration variable) or fixed base joint; a soft link adds its bending
+angle θ; within a soft link with a revolute joint the joint angle comes first.
+
+Physical parameters are named entries of ``Robot.values``: link masses ``m1..mn``, rigid
+inertias ``I1..``, motor masses ``mm2..`` (motor at the base joint of link i; the base motor of
+link 1 does not move and is ignored), the end-effector mass ``m*``, soft damping ``d3..`` and
+stiffness ``k3..``.  A value given as a name of a *shared* parameter (e.g. the paper's common
+``k`` and ``d``) makes several links use one entry.  Actuator gains are named by their group.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Mapping, Sequence, Union
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+LINK_KINDS = ("rigid", "soft")
+JOINT_TYPES = ("revolute", "fixed")
+
+Number = Union[float, int]
+ParamValue = Union[Number, str]  # a number, or the name of a shared parameter
+
+
+class RobotError(ValueError):
+    """A robot description is malformed; the message names the field and what is allowed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkSpec:
+    """User-facing description of one link (numbers or names of shared parameters).
+
+    ``joint_group`` is the actuator group of the base joint (revolute joints only);
+    ``bending_group`` the group of the bending variable (soft links only).
+    ``motor_mass`` is the motor at this link's base joint (revolute only; ignored on link 1).
+    """
+
+    kind: str
+    joint: str
+    length: Number
+    mass: ParamValue
+    inertia: ParamValue | None = None
+    stiffness: ParamValue | None = None
+    damping: ParamValue | None = None
+    motor_mass: ParamValue | None = None
+    joint_group: str | None = None
+    bending_group: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotStructure:
+    """The static (hashable) part of a robot: what decides shapes and traced code.
+
+    Index tuples hold ``-1`` where an entry does not exist.
+    """
+
+    name: str
+    kinds: tuple[str, ...]
+    joints: tuple[str, ...]
+    joint_var: tuple[int, ...]  # per link: q index of the revolute joint angle, or -1
+    bend_var: tuple[int, ...]  # per link: q index of the bending angle θ, or -1
+    var_group: tuple[int, ...]  # per q variable: actuator group index
+    group_names: tuple[str, ...]
+    param_names: tuple[str, ...]  # names of the entries of Robot.values
+    mass_idx: tuple[int, ...]  # per link
+    inertia_idx: tuple[int, ...]  # per link (-1 for soft links)
+    motor_idx: tuple[int, ...]  # per link (-1: no motor body)
+    damping_idx: tuple[int, ...]  # per link (-1 for rigid links)
+    stiffness_idx: tuple[int, ...]  # per link (-1 for rigid links)
+    ee_idx: int  # -1: no end-effector mass
+
+    # ---- derived static data -------------------------------------------------------------
+    @property
+    def n_links(self) -> int:
+        return len(self.kinds)
+
+    @property
+    def n_vars(self) -> int:
+        """α, the number of configuration variables."""
+        return len(self.var_group)
+
+    @property
+    def n_groups(self) -> int:
+        return len(self.group_names)
+
+    @functools.cached_property
+    def point_bodies(self) -> tuple[tuple[str, int, int], ...]:
+        """Point masses as ``(kind, link, param index)``, kind in {"motor", "link", "ee"}.
+
+        "motor": the base point of ``link``; "link": the rigid centroid or soft chord centre;
+        "ee": the tip of the last link.
+        """
+        out = []
+        for i in range(self.n_links):
+            if self.motor_idx[i] >= 0:
+                out.append(("motor", i, self.motor_idx[i]))
+            out.append(("link", i, self.mass_idx[i]))
+        if self.ee_idx >= 0:
+            out.append(("ee", self.n_links - 1, self.ee_idx))
+        return tuple(out)
+
+    @functools.cached_property
+    def rotation_bodies(self) -> tuple[tuple[int, int], ...]:
+        """Rigid rotational inertias as ``(link, param index)``."""
+        return tuple((i, self.inertia_idx[i]) for i in range(self.n_links) if self.inertia_idx[i] >= 0)
+
+    def vars_before(self, link: int) -> tuple[int, ...]:
+        """q indices that move the base point of ``link``."""
+        out = []
+        for i in range(link):
+            for v in (self.joint_var[i], self.bend_var[i]):
+                if v >= 0:
+                    out.append(v)
+        return tuple(out)
+
+    def vars_of(self, kind: str, link: int) -> tuple[int, ...]:
+        """q indices on which a body's position (or angle) depends (structurally non-zero)."""
+        before = self.vars_before(link)
+        if kind == "motor":
+            return before
+        own = tuple(v for v in (self.joint_var[link], self.bend_var[link]) if v >= 0)
+        if kind == "rotation":  # absolute orientation of a rigid link
+            return before + own
+        return before + own  # "link" and "ee": centroid/chord centre/tip
+
+    @functools.cached_property
+    def theta_layout(self) -> tuple[tuple[int, int], ...]:
+        """Θ₂ entries as ``(param index, group index)``: φ / a_g for every group g whose rows φ
+        reaches, in the order of ``param_names`` then of the groups; structural zeros left out."""
+        reach: dict[int, set[int]] = {k: set() for k in range(len(self.param_names))}
+        for kind, link, k in self.point_bodies:
+            reach[k].update(self.vars_of(kind, link))
+        for link, k in self.rotation_bodies:
+            reach[k].update(self.vars_of("rotation", link))
+        for i in range(self.n_links):
+            for k in (self.damping_idx[i], self.stiffness_idx[i]):
+                if k >= 0:
+                    reach[k].add(self.bend_var[i])
+        out = []
+        for k in range(len(self.param_names)):
+            groups = sorted({self.var_group[j] for j in reach[k]})
+            out.extend((k, g) for g in groups)
+        return tuple(out)
+
+    @property
+    def n_theta(self) -> int:
+        """β, the length of Θ₂."""
+        return len(self.theta_layout)
+
+    @functools.cached_property
+    def theta_names(self) -> tuple[str, ...]:
+        return tuple(f"{self.param_names[k]}/{self.group_names[g]}" for k, g in self.theta_layout)
+
+    @functools.cached_property
+    def soft_vars(self) -> tuple[int, ...]:
+        return tuple(v for v in self.bend_var if v >= 0)
+
+
+class Robot(eqx.Module):
+    """A HyRiSo robot: static structure plus array parameters (all pytree leaves).
+
+    Attributes:
+        structure: static description (hashable; not a leaf).
+        lengths: ``Float[Array, "n_links"]`` link lengths [m].
+        values: ``Float[Array, "n_params"]`` physical parameters, named by ``structure.param_names``.
+        gains: ``Float[Array, "n_groups"]`` actuator gains a_g (τ = A p).
+        gravity: ``Float[Array, "2"]`` gravity vector [m/s²] (zero: the paper's horizontal plane).
+    """
+
+    structure: RobotStructure = eqx.field(static=True)
+    lengths: Float[Array, " n_links"]
+    values: Float[Array, " n_params"]
+    gains: Float[Array, " n_groups"]
+    gravity: Float[Array, " 2"]
+
+    @property
+    def n_vars(self) -> int:
+        return self.structure.n_vars
+
+    @property
+    def name(self) -> str:
+        return self.structure.name
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """Every numeric parameter by name: lengths ``L1..``, physical values, gains."""
+        s = self.structure
+        return tuple(f"L{i + 1}" for i in range(s.n_links)) + s.param_names + s.group_names
+
+    def parameters(self) -> dict[str, Array]:
+        """A ``{name: value}`` view of :meth:`parameter_names` (for printing and configs)."""
+        s = self.structure
+        out = {f"L{i + 1}": self.lengths[..., i] for i in range(s.n_links)}
+        out.update({n: self.values[..., k] for k, n in enumerate(s.param_names)})
+        out.update({n: self.gains[..., g] for g, n in enumerate(s.group_names)})
+        return out
+
+    def replace(self, **named: float | Array) -> "Robot":
+        """A copy with the named parameters (see :meth:`parameter_names`) replaced."""
+        s = self.structure
+        lengths, values, gains = self.lengths, self.values, self.gains
+        for name, val in named.items():
+            if name.startswith("L") and name[1:].isdigit() and 1 <= int(name[1:]) <= s.n_links:
+                lengths = lengths.at[..., int(name[1:]) - 1].set(val)
+            elif name in s.param_names:
+                values = values.at[..., s.param_names.index(name)].set(val)
+            elif name in s.group_names:
+                gains = gains.at[..., s.group_names.index(name)].set(val)
+            else:
+                raise RobotError(
+                    f"robot {s.name!r} has no parameter {name!r}; allowed: {', '.join(self.parameter_names())}"
+                )
+        return eqx.tree_at(lambda r: (r.lengths, r.values, r.gains), self, (lengths, values, gains))
+
+    def astype(self, dtype) -> "Robot":
+        """The same robot with every array leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
+        return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
+
+
+# ---------------------------------------------------------------------------------------------
+# Building and validating
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_finite(field: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise RobotError(f"{field}: expected a number, got {value!r}")
+    value = float(value)
+    if not np.isfinite(value):
+        raise RobotError(f"{field}: must be finite, got {value}")
+    return value
+
+
+def _check_number(field: str, value, *, positive: bool) -> float:
+    value = _check_finite(field, value)
+    if positive and value <= 0:
+        raise RobotError(f"{field}: must be > 0, got {value}")
+    if not positive and value < 0:
+        raise RobotError(f"{field}: must be >= 0, got {value}")
+    return value
+
+
+def make_robot(
+    links: Sequence[LinkSpec],
+    groups: Mapping[str, float],
+    end_effector_mass: ParamValue | None = None,
+    shared: Mapping[str, float] | None = None,
+    gravity: Sequence[float] = (0.0, 0.0),
+    name: str = "robot",
+) -> Robot:
+    """Build and validate a :class:`Robot` from link descriptions.
+
+    Args:
+        links: the chain from the base.
+        groups: actuator group name → gain a_g (> 0), in group order.
+        end_effector_mass: m* at the tip (≥ 0), or None for none.
+        shared: name → value of physical parameters that several links refer to by name.
+        gravity: the gravity vector (default zero).
+        name: a label.
+
+    Raises:
+        RobotError: naming the offending field (``links[2].stiffness`` …) and what is allowed.
+    """
+    shared = dict(shared or {})
+    if not links:
+        raise RobotError("links: at least one link is required")
+    if not groups:
+        raise RobotError("groups: at least one actuator group (name = gain) is required")
+    group_names = tuple(groups)
+    gains = [_check_number(f"groups.{g}", groups[g], positive=True) for g in group_names]
+    for key, val in shared.items():
+        # shared parameters: masses must be > 0 where used as link masses; checked on use below
+        _check_number(f"shared.{key}", val, positive=False)
+    if len(gravity) != 2:
+        raise RobotError(f"gravity: expected 2 numbers [gx, gy], got {list(gravity)!r}")
+    grav = [_check_finite(f"gravity[{i}]", g) for i, g in enumerate(gravity)]
+
+    names: list[str] = []
+    values: list[float] = []
+    used_shared: set[str] = set()
+
+    def add(field: str, default_name: str, value, *, positive: bool) -> int:
+        if isinstance(value, str):
+            if value not in shared:
+                raise RobotError(
+                    f"{field}: {value!r} is not a shared parameter; defined: {sorted(shared) or 'none'}"
+                )
+            if positive and shared[value] <= 0:
+                raise RobotError(f"shared.{value} (used by {field}): must be > 0, got {shared[value]}")
+            if value in names:
+                return names.index(value)
+            used_shared.add(value)
+            names.append(value)
+            values.append(float(shared[value]))
+            return len(names) - 1
+        names.append(default_name)
+        values.append(_check_number(field, value, positive=positive))
+        return len(names) - 1
+
+    n = len(links)
+    kinds, joints = [], []
+    joint_var, bend_var, var_group = [], [], []
+    mass_idx, inertia_idx, motor_idx = [], [], []
+    lengths = []
+
+    def group_of(field: str, g) -> int:
+        if g is None:
+            raise RobotError(f"{field}: missing; every configuration variable needs an actuator group, one of {list(group_names)}")
+        if g not in group_names:
+            raise RobotError(f"{field}: unknown actuator group {g!r}; allowed: {list(group_names)}")
+        return group_names.index(g)
+
+    for i, ln in enumerate(links):
+        f = f"links[{i}]"
+        if ln.kind not in LINK_KINDS:
+            raise RobotError(f"{f}.kind: unknown link kind {ln.kind!r}; allowed: {list(LINK_KINDS)}")
+        if ln.joint not in JOINT_TYPES:
+            raise RobotError(f"{f}.joint: unknown joint type {ln.joint!r}; allowed: {list(JOINT_TYPES)}")
+        kinds.append(ln.kind)
+        joints.append(ln.joint)
+        lengths.append(_check_number(f"{f}.length", ln.length, positive=True))
+        if ln.joint == "revolute":
+            var_group.append(group_of(f"{f}.joint_group", ln.joint_group))
+            joint_var.append(len(var_group) - 1)
+        else:
+            if ln.joint_group is not None:
+                raise RobotError(f"{f}.joint_group: a fixed joint has no actuator; remove it or use joint = 'revolute'")
+            joint_var.append(-1)
+        if ln.kind == "soft":
+            var_group.append(group_of(f"{f}.bending_group", ln.bending_group))
+            bend_var.append(len(var_group) - 1)
+            if ln.inertia is not None:
+                raise RobotError(f"{f}.inertia: soft links have no rotational inertia (augmented formulation); remove it")
+        else:
+            bend_var.append(-1)
+            if ln.bending_group is not None:
+                raise RobotError(f"{f}.bending_group: only soft links bend; remove it")
+            for fld in ("stiffness", "damping"):
+                if getattr(ln, fld) is not None:
+                    raise RobotError(f"{f}.{fld}: only soft links have {fld}; remove it")
+        # inertial parameters in chain order: motor at the base joint, link mass, link inertia
+        if ln.motor_mass is not None:
+            if ln.joint != "revolute":
+                raise RobotError(f"{f}.motor_mass: motors sit at revolute joints; this joint is fixed")
+            if i == 0:  # the base motor does not move: it is ignored
+                motor_idx.append(-1)
+            else:
+                motor_idx.append(add(f"{f}.motor_mass", f"mm{i + 1}", ln.motor_mass, positive=False))
+        else:
+            motor_idx.append(-1)
+        mass_idx.append(add(f"{f}.mass", f"m{i + 1}", ln.mass, positive=True))
+        if ln.kind == "rigid":
+            if ln.inertia is None:
+                raise RobotError(f"{f}.inertia: missing; a rigid link needs its rotational inertia about the centroid (>= 0)")
+            inertia_idx.append(add(f"{f}.inertia", f"I{i + 1}", ln.inertia, positive=False))
+        else:
+            inertia_idx.append(-1)
+
+    ee_idx = -1 if end_effector_mass is None else add("end_effector_mass", "m*", end_effector_mass, positive=False)
+    damping_idx, stiffness_idx = [-1] * n, [-1] * n
+    for fld, target in (("damping", damping_idx), ("stiffness", stiffness_idx)):
+        letter = fld[0]
+        for i, ln in enumerate(links):
+            if ln.kind == "soft":
+                val = getattr(ln, fld)
+                if val is None:
+                    raise RobotError(f"links[{i}].{fld}: missing; a soft link needs its bending {fld} (>= 0)")
+                target[i] = add(f"links[{i}].{fld}", f"{letter}{i + 1}", val, positive=False)
+
+    unused = sorted(set(shared) - used_shared)
+    if unused:
+        raise RobotError(f"shared: {unused} defined but used by no link; refer to them by name or remove them")
+    if len(set(names)) != len(names):
+        dup = sorted({x for x in names if names.count(x) > 1})
+        raise RobotError(f"shared: parameter name(s) {dup} clash with default per-link names; rename them")
+    if len(set(var_group)) != len(group_names):
+        unused_g = [g for k, g in enumerate(group_names) if k not in var_group]
+        raise RobotError(f"groups: {unused_g} actuate no configuration variable; remove them")
+    if not var_group:
+        raise RobotError("links: the robot has no configuration variable (all joints fixed and all links rigid)")
+
+    structure = RobotStructure(
+        name=name,
+        kinds=tuple(kinds),
+        joints=tuple(joints),
+        joint_var=tuple(joint_var),
+        bend_var=tuple(bend_var),
+        var_group=tuple(var_group),
+        group_names=group_names,
+        param_names=tuple(names),
+        mass_idx=tuple(mass_idx),
+        inertia_idx=tuple(inertia_idx),
+        motor_idx=tuple(motor_idx),
+        damping_idx=tuple(damping_idx),
+        stiffness_idx=tuple(stiffness_idx),
+        ee_idx=ee_idx,
+    )
+    arr = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731  (float64 only under x64)
+    return Robot(structure, arr(lengths), arr(values), arr(gains), arr(grav))
+
+
+def describe(robot: Robot) -> str:
+    """A human-readable summary of a robot (links, variables, parameters, Θ₂)."""
+    from .regressor import theta  # local import: robot sits below regressor
+
+    s = robot.structure
+    lines = [f"robot {s.name!r}: {s.n_links} links, α = {s.n_vars} configuration variables, β = {s.n_theta}"]
+    for i in range(s.n_links):
+        vs = []
+        if s.joint_var[i] >= 0:
+            vs.append(f"q{s.joint_var[i] + 1}=joint[{s.group_names[s.var_group[s.joint_var[i]]]}]")
+        if s.bend_var[i] >= 0:
+            vs.append(f"q{s.bend_var[i] + 1}=bend[{s.group_names[s.var_group[s.bend_var[i]]]}]")
+        lines.append(f"  link {i + 1}: {s.kinds[i]:5s} {s.joints[i]:8s} L={float(robot.lengths[i]):g}  {' '.join(vs)}")
+    params = robot.parameters()
+    lines.append("  parameters: " + ", ".join(f"{k}={float(v):g}" for k, v in params.items()))
+    lines.append(f"  gravity: {np.asarray(robot.gravity).tolist()}")
+    th = np.asarray(theta(robot))
+    lines.append("  Θ₂: " + ", ".join(f"{n}={v:g}" for n, v in zip(s.theta_names, th)))
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# Built-in designs
+# ---------------------------------------------------------------------------------------------
+
+
+def paper_robot() -> Robot:
+    """The paper's 2R2S robot of Sec. V-A with its true parameters.
+
+    Rigid, rigid, soft, soft; revolute, revolute, fixed, fixed; L = 1 m each;
+    m = [0.3, 0.3, 0.51, 0.51] kg; I = 0.025 kg m²; motor mass 0.1 kg at the R-R joint;
+    m* = 0.25 kg; shared k = 0.03, d = 0.05; A = diag(2, 2, 0.1, 0.1).
+    """
+    R, S = "rigid", "soft"
+    links = [
+        LinkSpec(R, "revolute", 1.0, 0.3, inertia=0.025, joint_group="a1"),
+        LinkSpec(R, "revolute", 1.0, 0.3, inertia=0.025, motor_mass=0.1, joint_group="a1"),
+        LinkSpec(S, "fixed", 1.0, 0.51, stiffness="k", damping="d", bending_group="a2"),
+        LinkSpec(S, "fixed", 1.0, 0.51, stiffness="k", damping="d", bending_group="a2"),
+    ]
+    return make_robot(links, {"a1": 2.0, "a2": 0.1}, 0.25, {"k": 0.03, "d": 0.05}, name="paper_2R2S")
+
+
+def rsrrss_robot() -> Robot:
+    """Fig. 1(a): RSRRSS, every joint revolute and actuated (α = 9).
+
+    Parameters (our choice, scaled from the paper's robot): rigid links L = 0.8 m, m = 0.3 kg,
+    I = m L²/12; soft links L = 0.6 m, m = 0.3 kg, shared k = 0.03, d = 0.05; motor masses 0.1 kg
+    at every revolute joint but the base; m* = 0.2 kg. Groups: "motor" (a = 2) for every joint,
+    "bend" (a = 0.1) for every bending variable.
+    """
+    R, S = "rigid", "soft"
+    I = 0.3 * 0.8**2 / 12
+    rig = lambda mm: LinkSpec(R, "revolute", 0.8, 0.3, inertia=I, motor_mass=mm, joint_group="motor")  # noqa: E731
+    soft = lambda: LinkSpec(  # noqa: E731
+        S, "revolute", 0.6, 0.3, stiffness="k", damping="d", motor_mass=0.1, joint_group="motor", bending_group="bend"
+    )
+    links = [rig(None), soft(), rig(0.1), rig(0.1), soft(), soft()]
+    return make_robot(links, {"motor": 2.0, "bend": 0.1}, 0.2, {"k": 0.03, "d": 0.05}, name="RSRRSS")
+
+
+def rrrrss_robot() -> Robot:
+    """Fig. 1(b): RRRRSS, four actuated revolute joints, fixed R-S and S-S joints (α = 6).
+
+    Parameters (our choice): rigid links L = 0.6 m, m = 0.25 kg, I = m L²/12; motor masses 0.1 kg
+    at the three moving R-R joints; soft links L = 0.8 m, m = 0.4 kg, shared k = 0.03, d = 0.05;
+    m* = 0.2 kg. Groups: "motor" (a = 2), "bend" (a = 0.1).
+    """
+    R, S = "rigid", "soft"
+    I = 0.25 * 0.6**2 / 12
+    rig = lambda mm: LinkSpec(R, "revolute", 0.6, 0.25, inertia=I, motor_mass=mm, joint_group="motor")  # noqa: E731
+    soft = LinkSpec(S, "fixed", 0.8, 0.4, stiffness="k", damping="d", bending_group="bend")
+    links = [rig(None), rig(0.1), rig(0.1), rig(0.1), soft, soft]
+    return make_robot(links, {"motor": 2.0, "bend": 0.1}, 0.2, {"k": 0.03, "d": 0.05}, name="RRRRSS")
+
+
+BUILTIN_ROBOTS = {"paper_2R2S": paper_robot, "RSRRSS": rsrrss_robot, "RRRRSS": rrrrss_robot}
+
+
+def builtin_robot(name: str) -> Robot:
+    """A built-in design by name: one of ``BUILTIN_ROBOTS``."""
+    if name not in BUILTIN_ROBOTS:
+        raise RobotError(f"robot: unknown built-in {name!r}; allowed: {sorted(BUILTIN_ROBOTS)}")
+    return BUILTIN_ROBOTS[name]()
+
+
+def stack_robots(robots: Sequence[Robot]) -> Robot:
+    """Stack robots of one structure into a batch (leading axis on every leaf) for ``jax.vmap``."""
+    s0 = robots[0].structure
+    for k, r in enumerate(robots):
+        if r.structure != s0:
+            raise RobotError(f"robots[{k}]: structure differs from robots[0]; only parameters may vary in a batch")
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *robots)
