@@ -96,10 +96,30 @@ def potential_energy(robot: Robot, q: Float[Array, " n"]) -> Float[Array, ""]:
 # --- matrices from the per-body structure ------------------------------------------------------
 
 
+# Small contractions are written as broadcast multiply-sums: XLA fuses them into one loop, while
+# its CPU dot/einsum path costs microseconds per call at these sizes (and more under vmap).
+
+
+def _JtJ(w, J):
+    """Σ_b w_b J_bᵀ J_b for J of shape (nb, 2, n) (or (nb, n) rows)."""
+    if J.ndim == 2:
+        return jnp.sum(w[:, None, None] * J[:, :, None] * J[:, None, :], axis=0)
+    return jnp.sum(w[:, None, None, None] * J[:, :, :, None] * J[:, :, None, :], axis=(0, 1))
+
+
+def _Jt_f(w, J, f):
+    """Σ_b w_b J_bᵀ f_b for J (nb, 2, n) and f (nb, 2)."""
+    return jnp.sum((w[:, None] * f)[:, :, None] * J, axis=(0, 1))
+
+
+def _J_v(J, v):
+    """J_b v for every body: (nb, 2, n), (n,) -> (nb, 2)."""
+    return jnp.sum(J * v, axis=-1)
+
+
 def _mass_matrix_from(robot: Robot, bk: BodyKinematics) -> Float[Array, "n n"]:
     m, inertia = _masses(robot)
-    M = jnp.einsum("b,bia,bic->ac", m, bk.J, bk.J)
-    return M + jnp.einsum("b,ba,bc->ac", inertia, bk.Jr, bk.Jr)
+    return _JtJ(m, bk.J) + _JtJ(inertia, bk.Jr)
 
 
 def mass_matrix(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "n n"]:
@@ -112,14 +132,14 @@ def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"])
     """C(q, q̇) = Σ m_b J_bᵀ J̇_b, the Christoffel form (Ṁ − 2C skew-symmetric)."""
     m, _ = _masses(robot)
     bk = body_kinematics(robot, q, qd)
-    return jnp.einsum("b,bia,bic->ac", m, bk.J, bk.Jdot)
+    return jnp.sum(m[:, None, None, None] * bk.J[:, :, :, None] * bk.Jdot[:, :, None, :], axis=(0, 1))
 
 
 def gravity_vector(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " n"]:
     """G(q) = ∂U_g/∂q = −Σ m_b J_bᵀ g."""
     m, _ = _masses(robot)
     bk = body_kinematics(robot, q, jnp.zeros_like(q))
-    return -jnp.einsum("b,bia,i->a", m, bk.J, robot.gravity)
+    return -_Jt_f(m, bk.J, jnp.broadcast_to(robot.gravity, bk.x.shape))
 
 
 def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"], bk: BodyKinematics | None = None):
@@ -131,8 +151,8 @@ def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"], 
         bk = body_kinematics(robot, q, qd)
     m, _ = _masses(robot)
     M = _mass_matrix_from(robot, bk)
-    acc = jnp.einsum("bic,c->bi", bk.Jdot, qd) - robot.gravity  # ∂²x_b[q̇, q̇] − g
-    bias = jnp.einsum("b,bia,bi->a", m, bk.J, acc)
+    acc = _J_v(bk.Jdot, qd) - robot.gravity  # ∂²x_b[q̇, q̇] − g
+    bias = _Jt_f(m, bk.J, acc)
     bias = bias + damping_diagonal(robot) * qd + stiffness_diagonal(robot) * q
     return M, bias
 
@@ -143,8 +163,8 @@ def inverse_dynamics(
     """M a + C(q, q̇) v + D v + K q + G (physical, unscaled)."""
     m, inertia = _masses(robot)
     bk = body_kinematics(robot, q, qd)
-    acc = jnp.einsum("bia,a->bi", bk.J, a) + jnp.einsum("bic,c->bi", bk.Jdot, v) - robot.gravity
-    out = jnp.einsum("b,bia,bi->a", m, bk.J, acc) + jnp.einsum("b,ba,b->a", inertia, bk.Jr, bk.Jr @ a)
+    acc = _J_v(bk.J, a) + _J_v(bk.Jdot, v) - robot.gravity
+    out = _Jt_f(m, bk.J, acc) + jnp.sum((inertia * jnp.sum(bk.Jr * a, -1))[:, None] * bk.Jr, 0)
     return out + damping_diagonal(robot) * v + stiffness_diagonal(robot) * q
 
 
@@ -163,7 +183,30 @@ def forward_dynamics(
     return solve_spd(M, rhs)
 
 
+_UNROLL_MAX = 12  # up to this size the Cholesky solve is unrolled into scalar array ops
+
+
 def solve_spd(M: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:
-    """Solve M x = b for a small symmetric positive definite M (Cholesky)."""
-    c = jax.scipy.linalg.cho_factor(M)
-    return jax.scipy.linalg.cho_solve(c, b)
+    """Solve M x = b for a symmetric positive definite M (Cholesky).
+
+    Small systems (the mass matrices here) use an unrolled Cholesky of fused element-wise
+    operations: under ``vmap`` this is one loop over the batch instead of a LAPACK call per
+    member.  A non-positive pivot gives NaN (caught by the solve's terminal event).
+    """
+    n = M.shape[-1]
+    if n > _UNROLL_MAX:
+        return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), b)
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = M[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), jnp.zeros((), M.dtype))
+        L[j][j] = jnp.sqrt(d)
+        inv = 1.0 / L[j][j]
+        for i in range(j + 1, n):
+            L[i][j] = (M[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros((), M.dtype))) * inv
+    y = [None] * n
+    for i in range(n):  # L y = b
+        y[i] = (b[i] - sum((L[i][k] * y[k] for k in range(i)), jnp.zeros((), M.dtype))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):  # Lᵀ x = y
+        x[i] = (y[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), jnp.zeros((), M.dtype))) / L[i][i]
+    return jnp.stack(x)

@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .robot import Robot
@@ -31,6 +32,11 @@ def chord_factor(x: Float[Array, "..."]) -> Float[Array, "..."]:
     return jnp.where(small, series, direct)
 
 
+def _matvec(A, x):
+    """A @ x for a small constant A as a fused multiply-sum (XLA's CPU dot is slow at this size)."""
+    return jnp.sum(jnp.asarray(A, x.dtype) * x, axis=-1)
+
+
 def _direction(phi):
     return jnp.stack([jnp.sin(phi), jnp.cos(phi)], axis=-1)
 
@@ -42,23 +48,26 @@ class Frames(NamedTuple):
     phi: Float[Array, " n_links"]
     bend: Float[Array, " n_links"]  # θ for soft links, 0 for rigid ones
     tip: Float[Array, " 2"]
+    segments: Float[Array, "n_links 2"]  # chord vector of every link (tip − base)
 
 
 def link_frames(robot: Robot, q: Float[Array, " n"]) -> Frames:
-    """Walk the chain from the base: each link's base point, base orientation and bending."""
-    s = robot.structure
-    p = jnp.zeros(2, q.dtype)
-    phi = jnp.zeros((), q.dtype)
-    bases, phis, bends = [], [], []
-    for i in range(s.n_links):
-        if s.joint_var[i] >= 0:
-            phi = phi + q[s.joint_var[i]]
-        theta = q[s.bend_var[i]] if s.bend_var[i] >= 0 else jnp.zeros((), q.dtype)
-        bases.append(p)
-        phis.append(phi)
-        bends.append(theta)
-        p, phi = _point_on(robot, i, p, phi, theta, 1.0)
-    return Frames(jnp.stack(bases), jnp.stack(phis), jnp.stack(bends), p)
+    """The whole chain at once, vectorized over links (a handful of array operations).
+
+    Each link contributes its chord vector ``ℓ_i [sin ψ_i, cos ψ_i]`` with ``ψ_i = φ_i + θ_i/2``
+    and ``ℓ_i = L_i S(θ_i)`` (soft) or ``ψ_i = φ_i``, ``ℓ_i = L_i`` (rigid); bases are the
+    exclusive cumulative sums of the chord vectors.
+    """
+    Bphi, Bth, soft = robot.structure.chain_matrices
+    phi = _matvec(Bphi, q)
+    bend = _matvec(Bth, q)
+    soft = jnp.asarray(soft, q.dtype)
+    psi = phi + 0.5 * soft * bend
+    ell = robot.lengths * jnp.where(soft > 0, chord_factor(bend), 1.0)
+    seg = ell[:, None] * _direction(psi)
+    csum = jnp.cumsum(seg, axis=0)
+    base = csum - seg
+    return Frames(base, phi, bend, csum[-1], seg)
 
 
 def _point_on(robot: Robot, link: int, base, phi, theta, sigma):
@@ -85,9 +94,11 @@ def link_orientation(robot: Robot, q: Float[Array, " n"], link: int, sigma: floa
 def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sigmas: Float[Array, " k"]) -> Float[Array, "k 2"]:
     """Several points at once: ``links`` static, ``sigmas`` an array (leaf) of arc fractions."""
     f = link_frames(robot, q)
-    return jnp.stack(
-        [_point_on(robot, l, f.base[l], f.phi[l], f.bend[l], sigmas[k])[0] for k, l in enumerate(links)]
-    )
+    idx = np.asarray(links, dtype=int)
+    soft = jnp.asarray(robot.structure.chain_matrices[2][idx], q.dtype)
+    st = sigmas * f.bend[idx]
+    ell = sigmas * robot.lengths[idx] * jnp.where(soft > 0, chord_factor(st), 1.0)
+    return f.base[idx] + ell[:, None] * _direction(f.phi[idx] + 0.5 * soft * st)
 
 
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
@@ -104,22 +115,11 @@ def body_points(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "nb 2"]:
     """Positions of the point masses, in the order of ``structure.point_bodies``.
 
     Rigid links: centroid; soft links: centre of the chord (augmented formulation);
-    motors: the base point of their link; end effector: the tip.
+    motors: the base point of their link; end effector: the tip.  All are fixed combinations
+    of the links' chord vectors (``structure.body_weights``).
     """
-    s = robot.structure
-    f = link_frames(robot, q)
-    pts = []
-    for kind, i, _ in s.point_bodies:
-        if kind == "motor":
-            pts.append(f.base[i])
-        elif kind == "ee":
-            pts.append(f.tip)
-        elif s.kinds[i] == "rigid":
-            pts.append(_point_on(robot, i, f.base[i], f.phi[i], f.bend[i], 0.5)[0])
-        else:  # soft: centre of the chord = midpoint of base and tip
-            tip_i = _point_on(robot, i, f.base[i], f.phi[i], f.bend[i], 1.0)[0]
-            pts.append(0.5 * (f.base[i] + tip_i))
-    return jnp.stack(pts)
+    W = jnp.asarray(robot.structure.body_weights, q.dtype)
+    return jnp.sum(W[:, :, None] * link_frames(robot, q).segments[None], axis=1)
 
 
 def body_angles(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " nr"]:
@@ -127,8 +127,8 @@ def body_angles(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " nr"]:
     s = robot.structure
     if not s.rotation_bodies:
         return jnp.zeros((0,), q.dtype)
-    f = link_frames(robot, q)
-    return jnp.stack([f.phi[i] for i, _ in s.rotation_bodies])
+    Bphi = s.chain_matrices[0][[i for i, _ in s.rotation_bodies]]
+    return _matvec(Bphi, q)
 
 
 class BodyKinematics(NamedTuple):

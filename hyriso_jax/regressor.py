@@ -68,10 +68,14 @@ def parameter_forces(
     ``bk`` holds the body kinematics at (q, q̇) (q̇ enters C only through ``bk.Jdot``).
     """
     Pp, Pr, Pd, Pk = (jnp.asarray(P, q.dtype) for P in _scatter(robot.structure))
-    acc = jnp.einsum("bia,a->bi", bk.J, a) + jnp.einsum("bic,c->bi", bk.Jdot, v) - robot.gravity
-    w_point = jnp.einsum("bia,bi->ab", bk.J, acc)  # (n, n_point_bodies)
-    w_rot = bk.Jr.T * (bk.Jr @ a)[None, :]  # (n, n_rot_bodies)
-    return w_point @ Pp + w_rot @ Pr + v[:, None] * Pd + q[:, None] * Pk
+    # broadcast multiply-sums rather than dots: fused by XLA, fast at these sizes and under vmap
+    acc = jnp.sum(bk.J * a, -1) + jnp.sum(bk.Jdot * v, -1) - robot.gravity  # (nb, 2)
+    w_point = jnp.sum(bk.J * acc[:, :, None], axis=1).T  # (n, nb): J_bᵀ(J_b a + J̇_b v − g)
+    w_rot = bk.Jr.T * jnp.sum(bk.Jr * a, -1)[None, :]  # (n, nr)
+    out = jnp.sum(w_point[:, :, None] * Pp[None], 1) + v[:, None] * Pd + q[:, None] * Pk
+    if Pr.shape[0]:
+        out = out + jnp.sum(w_rot[:, :, None] * Pr[None], 1)
+    return out
 
 
 def regressor(

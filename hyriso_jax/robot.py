@@ -169,6 +169,41 @@ class RobotStructure:
     def soft_vars(self) -> tuple[int, ...]:
         return tuple(v for v in self.bend_var if v >= 0)
 
+    @functools.cached_property
+    def chain_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Static linear maps of the chain: ``(Bphi, Bth, soft)``.
+
+        ``Bphi @ q`` is every link's base orientation after its joint, ``Bth @ q`` every link's
+        bending angle (0 for rigid links), ``soft`` the 0/1 mask of soft links.
+        """
+        n, a = self.n_links, self.n_vars
+        Bphi, Bth = np.zeros((n, a)), np.zeros((n, a))
+        acc = np.zeros(a)
+        for i in range(n):
+            if self.joint_var[i] >= 0:
+                acc[self.joint_var[i]] = 1.0
+            Bphi[i] = acc
+            if self.bend_var[i] >= 0:
+                Bth[i, self.bend_var[i]] = 1.0
+                acc = acc.copy()
+                acc[self.bend_var[i]] = 1.0
+            else:
+                acc = acc.copy()
+        soft = np.array([k == "soft" for k in self.kinds], dtype=float)
+        return Bphi, Bth, soft
+
+    @functools.cached_property
+    def body_weights(self) -> np.ndarray:
+        """``W`` with ``body_points = W @ segments`` (chord vectors of the links)."""
+        W = np.zeros((len(self.point_bodies), self.n_links))
+        for b, (kind, i, _) in enumerate(self.point_bodies):
+            W[b, :i] = 1.0  # base point of link i
+            if kind == "link":
+                W[b, i] = 0.5  # rigid centroid, or soft chord centre
+            elif kind == "ee":
+                W[b, i] = 1.0
+        return W
+
 
 class Robot(eqx.Module):
     """A HyRiSo robot: static structure plus array parameters (all pytree leaves).

@@ -1,0 +1,97 @@
+"""Task-space references X_d(t); Ẋ_d comes from JAX (``reference_velocity``), never by hand.
+
+Every reference is an ``equinox.Module`` with numeric leaves, ``__call__(t) -> (2,)`` and
+``breakpoints()``: the times where X_d is not smooth (handed to the step-size controller).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+
+class Reference(eqx.Module):
+    """Base class: a task-space reference X_d(t)."""
+
+    def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
+        raise NotImplementedError
+
+    def breakpoints(self) -> Float[Array, " k"]:
+        """Times at which X_d has a kink (none for smooth references)."""
+        return jnp.zeros((0,))
+
+
+class Circle(Reference):
+    """``X_d = center + [rx sin(ω t + φ₀), ry cos(ω t + φ₀)]`` (the paper's oblique circle:
+    center (−0.75, 2.5), rx = 1.75, ry = 1, ω = π/4)."""
+
+    center: Float[Array, " 2"]
+    radii: Float[Array, " 2"]
+    omega: Float[Array, ""]
+    phase: Float[Array, ""]
+
+    def __init__(self, center=(-0.75, 2.5), radii=(1.75, 1.0), omega=0.25 * np.pi, phase=0.0):
+        self.center = jnp.asarray(center, dtype=float)
+        self.radii = jnp.asarray(radii, dtype=float)
+        self.omega = jnp.asarray(omega, dtype=float)
+        self.phase = jnp.asarray(phase, dtype=float)
+
+    def __call__(self, t):
+        w = self.omega * t + self.phase
+        return self.center + self.radii * jnp.stack([jnp.sin(w), jnp.cos(w)])
+
+
+class Waypoints(Reference):
+    """Piecewise-linear path through ``points`` at ``times`` (held constant before the first and
+    after the last time): the paper's Table I is ``paper_lines()``."""
+
+    times: Float[Array, " k"]
+    points: Float[Array, "k 2"]
+
+    def __init__(self, times, points):
+        times = np.asarray(times, dtype=float)
+        points = np.asarray(points, dtype=float)
+        if times.ndim != 1 or points.shape != (times.shape[0], 2):
+            raise ValueError(f"waypoints: times must be (k,) and points (k, 2); got {times.shape} and {points.shape}")
+        if np.any(np.diff(times) <= 0):
+            raise ValueError(f"waypoints.times: must be strictly increasing, got {times.tolist()}")
+        self.times = jnp.asarray(times)
+        self.points = jnp.asarray(points)
+
+    def __call__(self, t):
+        return jnp.stack([jnp.interp(t, self.times, self.points[:, i]) for i in range(2)])
+
+    def breakpoints(self):
+        return self.times
+
+
+class SetPoint(Reference):
+    """A constant target."""
+
+    point: Float[Array, " 2"]
+
+    def __init__(self, point):
+        self.point = jnp.asarray(point, dtype=float)
+
+    def __call__(self, t):
+        return self.point + 0.0 * t
+
+
+def paper_circle() -> Circle:
+    """Sec. V-B-1: x = −0.75 + 1.75 sin(0.25πt), y = 2.5 + cos(0.25πt)."""
+    return Circle()
+
+
+def paper_lines() -> Waypoints:
+    """Table I: the line segments of the cluttered scenario."""
+    times = [0.0, 2.0, 5.75, 17.0, 27.0, 32.0, 37.0, 39.5]
+    points = [[-0.75, 3.25], [-0.75, 3.25], [0.0, 3.25], [0.0, 1.0], [2.0, 1.0], [2.0, 2.0], [1.0, 2.0], [1.0, 1.5]]
+    return Waypoints(times, points)
+
+
+def reference_velocity(ref: Reference, t: Float[Array, ""]) -> tuple[Float[Array, " 2"], Float[Array, " 2"]]:
+    """``(X_d(t), Ẋ_d(t))`` by one forward-mode derivative."""
+    return jax.jvp(ref, (t,), (jnp.ones_like(t),))

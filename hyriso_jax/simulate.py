@@ -1,0 +1,268 @@
+"""The closed loop: scenario, vector field on (q, q̇[, Θ̂]), diffrax solve, trajectory, status.
+
+``simulate(scenario, config)`` is jit-compiled where it is defined (``eqx.filter_jit``): the
+scenario is a pytree whose numeric leaves (plant parameters, gains, initial state, horizon,
+reference and obstacle data) never cause a retrace; ``SolverConfig`` is static.
+
+A solve never raises: it returns a status code (``STATUS``) next to the trajectory.  Terminal
+events stop a run whose Jacobian becomes singular (σ_min(J) < ``sigma_stop``) or whose velocity
+runs away (‖q̇‖∞ > ``qd_stop`` or a non-finite state), so that one bad member of a vmapped batch
+does not keep the whole batch stepping to ``max_steps``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from .controllers import Controller, adaptation_rate, damped_pinv, reference_signals, theta_estimate
+from .disturbances import TipForce
+from .dynamics import actuator_gains, dynamics_terms, solve_spd
+from .kinematics import body_kinematics, tip_jacobian
+from .references import Reference
+from .regressor import regressor, theta
+from .robot import Robot
+from .subtasks import JointLimits, ObstacleAvoidance, Subtask
+
+STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
+SOLVERS = ("tsit5", "dopri5", "dopri8", "bosh3", "kvaerno5", "kvaerno3")
+
+
+class Scenario(eqx.Module):
+    """Everything one closed-loop run needs (a pytree; batch it with a leading axis).
+
+    Attributes:
+        plant: the true robot.
+        controller: gains and nominal knowledge.
+        reference: X_d(t).
+        q0, qd0: initial state; t1: horizon [s] (the run starts at t = 0).
+        subtasks: the null-space subtasks the controller uses (empty: ψ = 0).
+        disturbance: an optional tip force on the plant.
+        obstacles: obstacle geometry and robot points monitored for the metrics (whether or not
+            the avoidance subtask is among ``subtasks``).
+        limits: joint limits monitored for the metrics (likewise).
+    """
+
+    plant: Robot
+    controller: Controller
+    reference: Reference
+    q0: Float[Array, " n"]
+    qd0: Float[Array, " n"]
+    t1: Float[Array, ""]
+    subtasks: tuple[Subtask, ...] = ()
+    disturbance: TipForce | None = None
+    obstacles: ObstacleAvoidance | None = None
+    limits: JointLimits | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """Static configuration of the solve (changing it recompiles).
+
+    ``solver`` one of ``SOLVERS``; ``n_save`` points on the uniform save grid.
+    """
+
+    solver: str = "tsit5"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    max_steps: int = 200_000
+    n_save: int = 1201
+    dt0: float | None = None
+    sigma_stop: float = 1e-4
+    qd_stop: float = 1e3
+
+    def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver: unknown {self.solver!r}; allowed: {list(SOLVERS)}")
+        for name in ("rtol", "atol"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"solver.{name}: must be > 0, got {getattr(self, name)}")
+        if self.max_steps < 1 or self.n_save < 2:
+            raise ValueError("solver.max_steps must be >= 1 and solver.n_save >= 2")
+
+
+class LoopTerms(NamedTuple):
+    qdd: Array
+    theta_hat_dot: Array | None
+    p: Array
+    s: Array
+    x: Array
+    xd: Array
+    e: Array
+    sigma_min: Array
+    damping: Array
+
+
+def _state0(sc: Scenario) -> dict:
+    y = {"q": sc.q0, "qd": sc.qd0}
+    if sc.controller.kind == "adaptive":
+        y["theta_hat"] = sc.controller.theta0
+    return y
+
+
+def loop_terms(t, y: dict, sc: Scenario) -> LoopTerms:
+    """All closed-loop quantities at (t, y): the plant on its true parameters, eq. (6) on Θ̂."""
+    q, qd = y["q"], y["qd"]
+    ctrl, plant = sc.controller, sc.plant
+    rs = reference_signals(ctrl, plant, sc.reference, sc.subtasks, t, q, qd)
+    s = qd - rs.v
+    bk = body_kinematics(plant, q, qd)
+    Y = regressor(plant, q, qd, rs.v, rs.a, bk)  # the regressor uses kinematics only
+    th = theta_estimate(ctrl, theta(plant), y.get("theta_hat"), Y, s)
+    p = Y @ th - ctrl.ks * s  # eq. (6)
+    M, bias = dynamics_terms(plant, q, qd, bk)
+    gains = actuator_gains(plant)
+    tau = gains * p
+    if sc.disturbance is not None:
+        JtF = rs.J.T @ sc.disturbance(t)
+        tau = tau + (JtF if sc.disturbance.entry == "physical" else gains * JtF)
+    qdd = solve_spd(M, tau - bias)
+    thd = adaptation_rate(ctrl, Y, s) if ctrl.kind == "adaptive" else None
+    return LoopTerms(qdd, thd, p, s, rs.x, rs.xd, rs.e, rs.sigma_min, rs.damping)
+
+
+def vector_field(t, y: dict, sc: Scenario) -> dict:
+    """dy/dt of the closed loop on y = {q, qd[, theta_hat]}."""
+    lt = loop_terms(t, y, sc)
+    dy = {"q": y["qd"], "qd": lt.qdd}
+    if "theta_hat" in y:
+        dy["theta_hat"] = lt.theta_hat_dot
+    return dy
+
+
+class Trajectory(eqx.Module):
+    """A closed-loop run on the uniform save grid (points after a terminal event are invalid:
+    ``valid`` is False there and the arrays hold NaN)."""
+
+    t: Float[Array, " T"]
+    q: Float[Array, "T n"]
+    qd: Float[Array, "T n"]
+    theta_hat: Float[Array, "T beta"] | None
+    x: Float[Array, "T 2"]
+    xd: Float[Array, "T 2"]
+    e: Float[Array, "T 2"]
+    p: Float[Array, "T n"]
+    s: Float[Array, "T n"]
+    sigma_min: Float[Array, " T"]
+    damping: Float[Array, " T"]
+    obstacle_distance: Float[Array, "T p m"] | None
+    valid: Array
+    status: Int[Array, ""]
+    t_end: Float[Array, ""]
+    n_steps: Int[Array, ""]
+    n_rejected: Int[Array, ""]
+
+
+def _solver(config: SolverConfig):
+    if config.solver in ("kvaerno5", "kvaerno3"):
+        import optimistix as optx
+
+        root = optx.Newton(rtol=config.rtol, atol=config.atol)
+        cls = diffrax.Kvaerno5 if config.solver == "kvaerno5" else diffrax.Kvaerno3
+        return cls(root_finder=root)
+    return {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[
+        config.solver
+    ]()
+
+
+def _jump_times(sc: Scenario) -> Array | None:
+    parts = [sc.reference.breakpoints()]
+    if sc.disturbance is not None:
+        parts.append(sc.disturbance.breakpoints())
+    ts = jnp.concatenate([jnp.asarray(p, sc.t1.dtype).reshape(-1) for p in parts])
+    if ts.shape[0] == 0:
+        return None
+    # times outside (0, t1) are moved past the end, where the controller never reaches them
+    return jnp.where((ts > 0) & (ts < sc.t1), ts, sc.t1 + 1.0)
+
+
+def _events(config: SolverConfig):
+    def singular(t, y, args, **kw):
+        J = tip_jacobian(args.plant, y["q"])
+        return damped_pinv(J, 0.0, 0.0)[1] < config.sigma_stop
+
+    def runaway(t, y, args, **kw):
+        leaves = jax.tree.leaves(y)
+        bad = jnp.any(jnp.stack([jnp.any(~jnp.isfinite(l)) for l in leaves]))
+        return bad | (jnp.max(jnp.abs(y["qd"])) > config.qd_stop)
+
+    return diffrax.Event({"singular": singular, "runaway": runaway})
+
+
+def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
+    y0 = _state0(sc)
+    dtype = sc.q0.dtype
+    t0 = jnp.zeros((), dtype)
+    ts = jnp.linspace(t0, sc.t1, config.n_save)
+    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
+    jumps = _jump_times(sc)
+    stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(vector_field),
+        _solver(config),
+        t0,
+        sc.t1,
+        config.dt0,
+        y0,
+        args=sc,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=stepsize,
+        max_steps=config.max_steps,
+        throw=False,
+        event=_events(config),
+    )
+
+
+def _status(sol: diffrax.Solution) -> Array:
+    R = diffrax.RESULTS
+    ev = sol.event_mask
+    code = jnp.where(sol.result == R.successful, 0, jnp.where(sol.result == R.max_steps_reached, 1, 4))
+    if ev is not None:
+        code = jnp.where(ev["singular"], 2, code)
+        code = jnp.where(ev["runaway"], 3, code)
+    return code.astype(jnp.int32)
+
+
+def _trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Trajectory:
+    y0 = _state0(sc)
+    t = sol.ts
+    valid = jnp.all(jnp.stack([jnp.all(jnp.isfinite(l), axis=tuple(range(1, l.ndim))) for l in jax.tree.leaves(sol.ys)]), 0)
+    ys = jax.tree.map(lambda l, l0: jnp.where(valid.reshape((-1,) + (1,) * (l.ndim - 1)), l, l0), sol.ys, y0)
+    lt = jax.vmap(lambda ti, yi: loop_terms(ti, yi, sc))(t, ys)
+    nan = lambda a: jnp.where(valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, jnp.nan)  # noqa: E731
+    dist = None
+    if sc.obstacles is not None:
+        dist = nan(jax.vmap(lambda qi: sc.obstacles.distances(sc.plant, qi))(ys["q"]))
+    t_end = jnp.max(jnp.where(valid, t, t[0]))
+    stats = sol.stats
+    return Trajectory(
+        t=t,
+        q=nan(ys["q"]),
+        qd=nan(ys["qd"]),
+        theta_hat=nan(ys["theta_hat"]) if "theta_hat" in ys else None,
+        x=nan(lt.x),
+        xd=nan(lt.xd),
+        e=nan(lt.e),
+        p=nan(lt.p),
+        s=nan(lt.s),
+        sigma_min=nan(lt.sigma_min),
+        damping=nan(lt.damping),
+        obstacle_distance=dist,
+        valid=valid,
+        status=_status(sol),
+        t_end=t_end,
+        n_steps=stats["num_steps"],
+        n_rejected=stats["num_rejected_steps"],
+    )
+
+
+@eqx.filter_jit
+def simulate(scenario: Scenario, config: SolverConfig = SolverConfig()) -> Trajectory:
+    """Integrate the closed loop of ``scenario`` and return its :class:`Trajectory`."""
+    return _trajectory(scenario, config, _solve(scenario, config))
