@@ -84,3 +84,316 @@ def load_robot(path_or_name: str | Path) -> Robot:
     if isinstance(path_or_name, str) and path_or_name in BUILTIN_ROBOTS:
         return builtin_robot(path_or_name)
     return robot_from_dict(read_toml(path_or_name), str(path_or_name))
+
+
+# ---------------------------------------------------------------------------------------------
+# Run configurations (scenario + solver)
+# ---------------------------------------------------------------------------------------------
+
+import ast as _ast
+import math as _math
+
+import numpy as _np
+
+
+def _number(where: str, value) -> float:
+    """A number, or a string arithmetic expression in numbers and ``pi`` (e.g. ``"-pi/16"``)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{where}: expected a number, got {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            node = _ast.parse(value, mode="eval").body
+            return float(_eval_expr(node))
+        except (SyntaxError, ValueError, ZeroDivisionError):
+            pass
+    raise ConfigError(f"{where}: expected a number or an expression in numbers and pi (e.g. \"-pi/16\"), got {value!r}")
+
+
+def _eval_expr(node):
+    if isinstance(node, _ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+        return node.value
+    if isinstance(node, _ast.Name) and node.id in ("pi", "inf"):
+        return _math.pi if node.id == "pi" else _math.inf
+    if isinstance(node, _ast.UnaryOp) and isinstance(node.op, (_ast.USub, _ast.UAdd)):
+        v = _eval_expr(node.operand)
+        return -v if isinstance(node.op, _ast.USub) else v
+    if isinstance(node, _ast.BinOp) and isinstance(node.op, (_ast.Add, _ast.Sub, _ast.Mult, _ast.Div, _ast.Pow)):
+        a, b = _eval_expr(node.left), _eval_expr(node.right)
+        return {_ast.Add: a + b, _ast.Sub: a - b, _ast.Mult: a * b, _ast.Div: a / b if b else _math.nan, _ast.Pow: a**b}[type(node.op)]
+    raise ValueError("unsupported expression")
+
+
+def _vector(where: str, value, n: int | None = None) -> _np.ndarray:
+    if not isinstance(value, list):
+        raise ConfigError(f"{where}: expected an array of numbers, got {value!r}")
+    out = _np.array([_number(f"{where}[{i}]", v) for i, v in enumerate(value)])
+    if n is not None and out.shape != (n,):
+        raise ConfigError(f"{where}: expected {n} numbers, got {len(value)}")
+    return out
+
+
+def _scalar_or_vector(where: str, value):
+    return _vector(where, value) if isinstance(value, list) else _number(where, value)
+
+
+def _positive(where: str, x):
+    arr = _np.asarray(x, dtype=float)
+    if _np.any(arr <= 0):
+        raise ConfigError(f"{where}: must be > 0, got {arr.tolist()}")
+    return x
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_run_toml(path: str | Path) -> dict[str, Any]:
+    """Read a run config, resolving ``base = "other.toml"`` (relative to the file) by deep merge."""
+    path = Path(path)
+    data = read_toml(path)
+    seen = {path.resolve()}
+    while "base" in data:
+        base_path = (path.parent / data.pop("base")).resolve()
+        if base_path in seen:
+            raise ConfigError(f"{path}: base: circular reference to {base_path}")
+        seen.add(base_path)
+        data = _deep_merge(read_toml(base_path), data)
+    return data
+
+
+_RUN_KEYS = {"name", "description", "robot", "horizon", "q0", "qd0", "reference", "controller", "disturbance",
+             "obstacles", "joint_limits", "solver"}
+_REF_KEYS = {"circle": {"kind", "center", "radii", "omega", "phase"},
+             "waypoints": {"kind", "times", "points"},
+             "setpoint": {"kind", "point"},
+             "paper_circle": {"kind"}, "paper_lines": {"kind"}}
+_CTRL_KEYS = {"kind", "lam", "ks", "gamma", "rho", "eps", "theta0", "nominal_robot", "feedforward",
+              "pinv_threshold", "pinv_max_damping", "adaptation_gains"}
+_SOLVER_KEYS = {"solver", "rtol", "atol", "max_steps", "n_save", "dt0", "sigma_stop", "qd_stop"}
+
+
+class RunConfig:
+    """A validated run: ``scenario`` (the pytree ``simulate`` takes), ``solver`` and ``name``."""
+
+    def __init__(self, name, scenario, solver, source):
+        self.name, self.scenario, self.solver, self.source = name, scenario, solver, source
+
+    def __repr__(self):
+        return f"RunConfig({self.name!r} from {self.source})"
+
+
+def _resolve_robot(spec, base_dir: Path, where: str):
+    if spec in BUILTIN_ROBOTS:
+        return builtin_robot(spec)
+    for cand in (base_dir / spec, Path(spec)):
+        if cand.is_file():
+            return robot_from_dict(read_toml(cand), str(cand))
+    raise ConfigError(f"{where}: {spec!r} is neither a built-in robot ({sorted(BUILTIN_ROBOTS)}) nor a robot TOML file")
+
+
+def _reference(where: str, d: dict):
+    from . import references as R
+
+    kind = d.get("kind")
+    if kind not in _REF_KEYS:
+        raise ConfigError(f"{where}.kind: unknown reference {kind!r}; allowed: {sorted(_REF_KEYS)}")
+    _check_keys(where, d, _REF_KEYS[kind])
+    if kind == "paper_circle":
+        return R.paper_circle()
+    if kind == "paper_lines":
+        return R.paper_lines()
+    if kind == "circle":
+        kw = {}
+        if "center" in d:
+            kw["center"] = _vector(f"{where}.center", d["center"], 2)
+        if "radii" in d:
+            kw["radii"] = _vector(f"{where}.radii", d["radii"], 2)
+        for k in ("omega", "phase"):
+            if k in d:
+                kw[k] = _number(f"{where}.{k}", d[k])
+        return R.Circle(**kw)
+    if kind == "waypoints":
+        _check_keys(where, d, _REF_KEYS[kind], {"kind", "times", "points"})
+        times = _vector(f"{where}.times", d["times"])
+        if not isinstance(d["points"], list):
+            raise ConfigError(f"{where}.points: expected an array of [x, y] pairs")
+        points = _np.stack([_vector(f"{where}.points[{i}]", p, 2) for i, p in enumerate(d["points"])]) if d["points"] else _np.zeros((0, 2))
+        if len(points) != len(times) or len(times) < 1:
+            raise ConfigError(f"{where}: times and points must have the same (non-zero) length, got {len(times)} and {len(points)}")
+        if _np.any(_np.diff(times) <= 0):
+            raise ConfigError(f"{where}.times: must be strictly increasing, got {times.tolist()}")
+        return R.Waypoints(times, points)
+    _check_keys(where, d, _REF_KEYS[kind], {"kind", "point"})
+    return R.SetPoint(_vector(f"{where}.point", d["point"], 2))
+
+
+def _controller(where: str, d: dict, robot, base_dir: Path):
+    from .controllers import KINDS, paper_controller
+    from .regressor import theta
+
+    _check_keys(where, d, _CTRL_KEYS, {"kind"})
+    kind = d["kind"]
+    if kind not in KINDS:
+        raise ConfigError(f"{where}.kind: unknown controller {kind!r}; allowed: {list(KINDS)}")
+    kw: dict[str, Any] = {}
+    n, beta = robot.n_vars, robot.structure.n_theta
+    for k in ("lam", "ks", "gamma", "eps"):
+        if k in d:
+            kw[k] = _positive(f"{where}.{k}", _scalar_or_vector(f"{where}.{k}", d[k]))
+    if "rho" in d:
+        rho = _number(f"{where}.rho", d["rho"])
+        if rho < 0:
+            raise ConfigError(f"{where}.rho: must be >= 0, got {rho}")
+        kw["rho"] = rho
+    if "ks" in kw and _np.ndim(kw["ks"]) == 1 and len(kw["ks"]) != n:
+        raise ConfigError(f"{where}.ks: expected a scalar or {n} numbers (one per configuration variable)")
+    if "theta0" in d and "nominal_robot" in d:
+        raise ConfigError(f"{where}: give theta0 or nominal_robot, not both")
+    if "theta0" in d:
+        th0 = _scalar_or_vector(f"{where}.theta0", d["theta0"])
+        if _np.ndim(th0) == 1 and len(th0) != beta:
+            raise ConfigError(f"{where}.theta0: expected a scalar or {beta} numbers (Θ₂ of this robot)")
+        kw["theta0"] = th0
+    if "nominal_robot" in d:
+        nom = _resolve_robot(d["nominal_robot"], base_dir, f"{where}.nominal_robot")
+        if nom.structure.theta_layout != robot.structure.theta_layout:
+            raise ConfigError(f"{where}.nominal_robot: its structure differs from the plant's")
+        kw["theta0"] = _np.asarray(theta(nom))
+    for k in ("pinv_threshold", "pinv_max_damping"):
+        if k in d:
+            v = _number(f"{where}.{k}", d[k])
+            if v < 0:
+                raise ConfigError(f"{where}.{k}: must be >= 0, got {v}")
+            kw[k] = v
+    if "adaptation_gains" in d:
+        kw["adaptation_gains"] = _positive(f"{where}.adaptation_gains", _scalar_or_vector(f"{where}.adaptation_gains", d["adaptation_gains"]))
+    if "feedforward" in d:
+        if not isinstance(d["feedforward"], bool):
+            raise ConfigError(f"{where}.feedforward: expected true or false")
+        kw["feedforward"] = d["feedforward"]
+    try:
+        return paper_controller(kind, robot, **kw)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _points(where: str, pts, robot):
+    if not isinstance(pts, list) or not pts:
+        raise ConfigError(f"{where}: expected a non-empty array of {{link = i, sigma = s}} tables (link counted from 1)")
+    out = []
+    for k, p in enumerate(pts):
+        w = f"{where}[{k}]"
+        if not isinstance(p, dict):
+            raise ConfigError(f"{w}: expected a table {{link = i, sigma = s}}")
+        _check_keys(w, p, {"link", "sigma"}, {"link", "sigma"})
+        link, sigma = p["link"], _number(f"{w}.sigma", p["sigma"])
+        if not isinstance(link, int) or not 1 <= link <= robot.structure.n_links:
+            raise ConfigError(f"{w}.link: expected an integer from 1 to {robot.structure.n_links}, got {link!r}")
+        if not 0.0 <= sigma <= 1.0:
+            raise ConfigError(f"{w}.sigma: arc fraction must be in [0, 1], got {sigma}")
+        out.append((link - 1, sigma))
+    return out
+
+
+def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path | None = None) -> RunConfig:
+    """Validate a parsed run config and build its :class:`RunConfig` (nothing is computed)."""
+    import jax.numpy as jnp
+
+    from .disturbances import ENTRIES, StepForce
+    from .simulate import SOLVERS, Scenario, SolverConfig
+    from .subtasks import JointLimits, ObstacleAvoidance
+
+    base_dir = base_dir or Path(".")
+    src = str(source)
+    _check_keys(src, data, _RUN_KEYS, {"robot", "horizon", "q0", "reference", "controller"})
+    robot = _resolve_robot(data["robot"], base_dir, f"{src}: robot")
+    n = robot.n_vars
+    horizon = _number(f"{src}: horizon", data["horizon"])
+    if horizon <= 0:
+        raise ConfigError(f"{src}: horizon: must be > 0, got {horizon}")
+    q0 = _vector(f"{src}: q0", data["q0"], n)
+    qd0 = _vector(f"{src}: qd0", data.get("qd0", [0.0] * n), n)
+    for sec in ("reference", "controller"):
+        if not isinstance(data[sec], dict):
+            raise ConfigError(f"{src}: [{sec}] must be a table")
+    reference = _reference(f"{src}: reference", data["reference"])
+    controller = _controller(f"{src}: controller", data["controller"], robot, base_dir)
+
+    disturbance = None
+    if "disturbance" in data:
+        d = data["disturbance"]
+        w = f"{src}: disturbance"
+        _check_keys(w, d, {"kind", "force", "onset", "entry"}, {"kind", "force"})
+        if d["kind"] != "step":
+            raise ConfigError(f"{w}.kind: unknown {d['kind']!r}; allowed: ['step'] (general forces: use the Python API, ForceFunction)")
+        entry = d.get("entry", "physical")
+        if entry not in ENTRIES:
+            raise ConfigError(f"{w}.entry: unknown {entry!r}; allowed: {list(ENTRIES)}")
+        disturbance = StepForce(_vector(f"{w}.force", d["force"], 2), _number(f"{w}.onset", d.get("onset", 0.0)), entry=entry)
+
+    subtasks, obstacles, limits = [], None, None
+    if "obstacles" in data:
+        d = data["obstacles"]
+        w = f"{src}: obstacles"
+        _check_keys(w, d, {"centers", "r", "R", "points", "subtask", "weight", "softening"}, {"centers", "r", "R", "points"})
+        if not isinstance(d["centers"], list) or not d["centers"]:
+            raise ConfigError(f"{w}.centers: expected an array of [x, y] pairs")
+        centers = _np.stack([_vector(f"{w}.centers[{i}]", c, 2) for i, c in enumerate(d["centers"])])
+        r = _np.broadcast_to(_scalar_or_vector(f"{w}.r", d["r"]), (len(centers),))
+        R = _np.broadcast_to(_scalar_or_vector(f"{w}.R", d["R"]), (len(centers),))
+        if _np.any(r <= 0) or _np.any(R <= r):
+            raise ConfigError(f"{w}: need 0 < r < R for every obstacle, got r = {r.tolist()}, R = {R.tolist()}")
+        weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
+        soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
+        obstacles = ObstacleAvoidance(centers, r, R, _points(f"{w}.points", d["points"], robot), weight=weight, softening=soft)
+        if not isinstance(d.get("subtask", False), bool):
+            raise ConfigError(f"{w}.subtask: expected true or false")
+        if d.get("subtask", False):
+            subtasks.append(obstacles)
+    if "joint_limits" in data:
+        d = data["joint_limits"]
+        w = f"{src}: joint_limits"
+        _check_keys(w, d, {"q_min", "q_max", "subtask", "weight", "softening"}, {"q_min", "q_max"})
+        qmin = _vector(f"{w}.q_min", d["q_min"], n)  # "-inf" / "inf": that variable is not limited
+        qmax = _vector(f"{w}.q_max", d["q_max"], n)
+        if _np.any(qmax <= qmin):
+            raise ConfigError(f"{w}: need q_min < q_max, got q_min = {qmin.tolist()}, q_max = {qmax.tolist()}")
+        weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
+        soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
+        limits = JointLimits(qmin, qmax, weight=weight, softening=soft)
+        if d.get("subtask", False):
+            subtasks.append(limits)
+
+    solver_kw = dict(data.get("solver", {}))
+    _check_keys(f"{src}: solver", solver_kw, _SOLVER_KEYS)
+    if "solver" in solver_kw and solver_kw["solver"] not in SOLVERS:
+        raise ConfigError(f"{src}: solver.solver: unknown {solver_kw['solver']!r}; allowed: {list(SOLVERS)}")
+    if "solver" not in solver_kw:
+        solver_kw["solver"] = default_solver(controller.kind)
+    try:
+        solver = SolverConfig(**solver_kw)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{src}: solver: {exc}") from None
+
+    f = lambda x: jnp.asarray(_np.asarray(x, dtype=float))  # noqa: E731
+    scenario = Scenario(
+        plant=robot, controller=controller, reference=reference, q0=f(q0), qd0=f(qd0), t1=f(horizon),
+        subtasks=tuple(subtasks), disturbance=disturbance, obstacles=obstacles, limits=limits,
+    )
+    return RunConfig(data.get("name", Path(src).stem), scenario, solver, src)
+
+
+def default_solver(kind: str) -> str:
+    """The solver a controller kind uses unless the config says otherwise (see the README)."""
+    return "tsit5"
+
+
+def load_run(path: str | Path) -> RunConfig:
+    """Read and validate a run config file (``configs/paper/*.toml``)."""
+    path = Path(path)
+    return run_from_dict(read_run_toml(path), str(path), path.parent)

@@ -1,0 +1,92 @@
+"""Per-run metrics from a :class:`~hyriso_jax.simulate.Trajectory` (pure JAX, vmappable).
+
+Time integrals use the trapezoidal rule on the uniform save grid, over the valid part of the
+run (a run stopped by a terminal event counts up to its end).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from .simulate import STATUS, Scenario, Trajectory
+
+SCALAR_METRICS = (
+    "rms_error",
+    "rms_error_after_4s",
+    "max_error_after_4s",
+    "final_error",
+    "min_obstacle_distance",
+    "collided",
+    "time_inside_r",
+    "effort",
+    "min_singular_value_J",
+    "joint_limit_violation",
+    "t_end",
+    "n_steps",
+    "status",
+)
+
+
+def _trapz(y, t, w):
+    """∫ y dt over the points where w (0/1) holds."""
+    yw = jnp.where(w > 0, y, 0.0)
+    seg = 0.5 * (yw[1:] + yw[:-1]) * jnp.diff(t) * (w[1:] * w[:-1])
+    return jnp.sum(seg)
+
+
+def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0) -> dict[str, Array]:
+    """The metrics of one run (see ``SCALAR_METRICS``; also ``peak_abs_p`` per actuator,
+    ``min_distance_per_pair`` (points × obstacles) and ``final_theta_hat`` where adaptive).
+
+    ``rms_error`` is sqrt of the time mean of ‖e‖² over the whole run; the ``_after_4s`` ones
+    start at ``transient`` seconds.
+    """
+    t = traj.t
+    w = traj.valid.astype(t.dtype)
+    en2 = jnp.sum(jnp.where(traj.valid[:, None], traj.e, 0.0) ** 2, -1)
+    en = jnp.sqrt(en2)
+    duration = jnp.maximum(_trapz(jnp.ones_like(t), t, w), 1e-300)
+    late = w * (t >= transient)
+    late_duration = jnp.maximum(_trapz(jnp.ones_like(t), t, late), 1e-300)
+    last = jnp.argmax(jnp.where(traj.valid, t, -jnp.inf))
+    out = {
+        "rms_error": jnp.sqrt(_trapz(en2, t, w) / duration),
+        "rms_error_after_4s": jnp.sqrt(_trapz(en2, t, late) / late_duration),
+        "max_error_after_4s": jnp.max(jnp.where(late > 0, en, 0.0)),
+        "final_error": en[last],
+        "effort": _trapz(jnp.sum(jnp.where(traj.valid[:, None], traj.p, 0.0) ** 2, -1), t, w),
+        "peak_abs_p": jnp.max(jnp.where(traj.valid[:, None], jnp.abs(traj.p), 0.0), axis=0),
+        "min_singular_value_J": jnp.min(jnp.where(traj.valid, traj.sigma_min, jnp.inf)),
+        "t_end": traj.t_end,
+        "n_steps": traj.n_steps,
+        "status": traj.status,
+    }
+    if traj.obstacle_distance is not None and scenario.obstacles is not None:
+        d = jnp.where(traj.valid[:, None, None], traj.obstacle_distance, jnp.inf)
+        per_pair = jnp.min(d, axis=0)
+        inside = jnp.any(d < scenario.obstacles.r[None, None, :], axis=(1, 2)).astype(t.dtype)
+        out["min_obstacle_distance"] = jnp.min(per_pair)
+        out["min_distance_per_pair"] = per_pair
+        out["collided"] = jnp.any(per_pair < scenario.obstacles.r[None, :])
+        out["time_inside_r"] = _trapz(inside, t, w)
+    else:
+        out["min_obstacle_distance"] = jnp.asarray(jnp.inf, t.dtype)
+        out["collided"] = jnp.asarray(False)
+        out["time_inside_r"] = jnp.zeros((), t.dtype)
+    if scenario.limits is not None:
+        lim = scenario.limits
+        act = jnp.asarray(lim.active)
+        over = jnp.maximum(jnp.maximum(traj.q - lim.q_max, lim.q_min - traj.q), 0.0)
+        over = jnp.where(traj.valid[:, None] & act[None, :], over, 0.0)
+        out["joint_limit_violation"] = jnp.max(over)
+    else:
+        out["joint_limit_violation"] = jnp.zeros((), t.dtype)
+    if traj.theta_hat is not None:
+        out["final_theta_hat"] = traj.theta_hat[last]
+    return out
+
+
+def status_name(code: int) -> str:
+    """The name of a status code (``STATUS``)."""
+    return STATUS[int(code)] if 0 <= int(code) < len(STATUS) else f"unknown({int(code)})"
