@@ -1,19 +1,28 @@
-"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce`` (more in later versions).
+"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``.
 
-Every sub-command validates its inputs before any compute starts and calls the same library
-functions that the experiments and tests call.
+Every sub-command validates its inputs before any compute starts (a bad config writes no
+output) and calls the same library functions that the experiments and tests call.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 
-def _enable_x64():
+def _setup_jax(cache: bool = True):
+    """float64, and JAX's persistent compilation cache (``HYRISO_CACHE_DIR``, default
+    ``~/.cache/hyriso_jax``; ``HYRISO_CACHE_DIR=off`` disables it)."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    where = os.environ.get("HYRISO_CACHE_DIR", str(Path.home() / ".cache" / "hyriso_jax"))
+    if cache and where.lower() not in ("off", "0", "none", ""):
+        jax.config.update("jax_compilation_cache_dir", where)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def _cmd_describe(args) -> int:
@@ -24,12 +33,52 @@ def _cmd_describe(args) -> int:
     return 0
 
 
+def _cmd_run(args) -> int:
+    from .config import load_run
+    from .runner import execute, save_run, with_horizon
+
+    rc = load_run(args.config)  # validated before anything is computed or written
+    if args.horizon is not None:
+        if args.horizon <= 0:
+            raise SystemExit("hyriso run: error: --horizon must be > 0")
+        rc = with_horizon(rc, args.horizon)
+    out = Path(args.out) if args.out else Path("runs") / rc.name
+    res = execute(rc)
+    paths = save_run(out, res, rc.scenario)
+    m = res.metrics
+    print(f"{rc.name}: status {m['status_name']}, rms error {m['rms_error']:.4g} m, "
+          f"after 4 s {m['rms_error_after_4s']:.4g} m, steps {m['n_steps']}, {res.wall_s:.1f} s")
+    print(f"wrote {paths['summary'].parent}/")
+    return 0 if m["status"] == 0 else 1
+
+
+def _cmd_reproduce(args) -> int:
+    from .paper import reproduce
+
+    res = reproduce(Path(args.out), quick=args.quick, config_dir=args.configs, progress=not args.no_progress)
+    for c in res["claims"]:
+        print(f"claim ({c.key}): {c.verdict} — {c.evidence}")
+    print(f"wrote {args.out}/results.md ({res['wall_s']:.1f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hyriso", description="Hybrid rigid-soft robot simulation and control")
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("describe", help="print a robot's model summary (links, variables, Θ₂)")
     d.add_argument("robot", nargs="?", default="paper_2R2S", help="a built-in name or a robot TOML file")
     d.set_defaults(func=_cmd_describe)
+    r = sub.add_parser("run", help="simulate one run config; write summary.json, trajectory.npz, figures")
+    r.add_argument("config", help="a run TOML file (e.g. configs/paper/circle_adaptive.toml)")
+    r.add_argument("--out", help="output folder (default runs/NAME)")
+    r.add_argument("--horizon", type=float, help="override the horizon [s]")
+    r.set_defaults(func=_cmd_run)
+    rp = sub.add_parser("reproduce", help="run the paper's eight runs; write figures, results.json, results.md")
+    rp.add_argument("--out", default="results", help="output folder (default results/)")
+    rp.add_argument("--quick", action="store_true", help="shortened horizons (a smoke run for CI)")
+    rp.add_argument("--configs", type=Path, default=None, help="folder of the paper's run configs (default configs/paper)")
+    rp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rp.set_defaults(func=_cmd_reproduce)
     return p
 
 
@@ -38,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     from .robot import RobotError
 
     args = build_parser().parse_args(argv)
-    _enable_x64()
+    _setup_jax()
     try:
         return args.func(args)
     except (ConfigError, RobotError) as exc:

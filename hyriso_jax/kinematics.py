@@ -152,3 +152,11 @@ def body_kinematics(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"])
     J, Jdot = jax.jvp(jac, (q,), (qd,))  # one nested jvp: ∂J/∂q · q̇
     Jr = jax.jacfwd(lambda q_: body_angles(robot, q_))(q)
     return BodyKinematics(pts(q), J, Jdot, Jr)
+
+
+def robot_shape(robot: Robot, q: Float[Array, " n"], n_per_link: int = 16) -> Float[Array, "n_links k 2"]:
+    """Points along every link (σ from 0 to 1) for drawing the robot."""
+    sig = jnp.linspace(0.0, 1.0, n_per_link, dtype=q.dtype)
+    links = tuple(i for i in range(robot.structure.n_links) for _ in range(n_per_link))
+    pts = link_points(robot, q, links, jnp.tile(sig, robot.structure.n_links))
+    return pts.reshape(robot.structure.n_links, n_per_link, 2)

@@ -1,0 +1,177 @@
+"""The paper's Section V: its eight runs, the verdicts on its three claims, ``reproduce``.
+
+The verdict rules are fixed here, before any run, and applied to whatever the simulation shows
+(nothing is tuned to make a claim hold):
+
+(a) *comparable without disturbance*: the ratio of the RMS tracking errors after the 4 s transient
+    (robust / adaptive) lies in [1/2, 2] → reproduced; in [1/4, 4] → partly; else not.
+(b) *under the disturbance the robust controller keeps tracking while the adaptive one degrades*:
+    degradation = RMS after 4 s with / without the force.  Reproduced if the robust controller
+    degrades by at most 2×, the adaptive one by at least 2×, and robust ends below adaptive
+    with the force; partly if only some of these hold; not if none does.
+(c) *collisions without the subtask, none with it*: per controller, "collided" without the
+    subtask and no point within r with it.  Reproduced if all four hold, partly if some, else not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Mapping
+
+from .config import ConfigError, RunConfig, load_run
+
+RUN_NAMES = (
+    "circle_adaptive",
+    "circle_robust",
+    "circle_adaptive_disturbed",
+    "circle_robust_disturbed",
+    "lines_adaptive",
+    "lines_robust",
+    "lines_adaptive_subtask",
+    "lines_robust_subtask",
+)
+QUICK_HORIZON = {"circle": 10.0, "lines": 8.0}  # --quick: long enough to include the force at 8 s
+VERDICTS = ("reproduced", "partly", "not reproduced")
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    key: str
+    statement: str
+    verdict: str
+    evidence: str
+
+
+def default_config_dir() -> Path:
+    """``configs/paper`` of the working directory, else of the source checkout."""
+    for cand in (Path("configs/paper"), Path(__file__).resolve().parents[1] / "configs" / "paper"):
+        if (cand / "circle_adaptive.toml").is_file():
+            return cand
+    raise ConfigError("configs/paper: not found; run from the project folder or pass --configs DIR")
+
+
+def load_paper_runs(config_dir: Path | None = None, quick: bool = False) -> dict[str, RunConfig]:
+    """The eight validated run configs (``--quick``: shortened horizons)."""
+    from .runner import with_horizon
+
+    config_dir = Path(config_dir) if config_dir else default_config_dir()
+    runs = {}
+    for name in RUN_NAMES:
+        path = config_dir / f"{name}.toml"
+        if not path.is_file():
+            raise ConfigError(f"{config_dir}: missing run config {path.name} (needed: {', '.join(RUN_NAMES)})")
+        rc = load_run(path)
+        if quick:
+            h = QUICK_HORIZON[name.split("_")[0]]
+            full = float(rc.scenario.t1)
+            n_save = max(int(round((rc.solver.n_save - 1) * h / full)) + 1, 2)
+            rc = with_horizon(rc, min(h, full), n_save)
+        runs[name] = rc
+    return runs
+
+
+def _ratio(a, b):
+    return float(a) / float(b) if float(b) > 0 else float("inf")
+
+
+def judge_claims(m: Mapping[str, Mapping[str, float]]) -> list[Claim]:
+    """Verdicts on the three claims from the metrics of the eight runs (keys ``RUN_NAMES``)."""
+    key = "rms_error_after_4s"
+    out = []
+    r = _ratio(m["circle_robust"][key], m["circle_adaptive"][key])
+    v = VERDICTS[0] if 0.5 <= r <= 2 else VERDICTS[1] if 0.25 <= r <= 4 else VERDICTS[2]
+    out.append(Claim("a", "without disturbance the adaptive and robust controllers perform comparably", v,
+                     f"RMS error after 4 s: adaptive {m['circle_adaptive'][key]:.4g} m, robust {m['circle_robust'][key]:.4g} m (ratio {r:.3g})"))
+    deg_r = _ratio(m["circle_robust_disturbed"][key], m["circle_robust"][key])
+    deg_a = _ratio(m["circle_adaptive_disturbed"][key], m["circle_adaptive"][key])
+    better = float(m["circle_robust_disturbed"][key]) < float(m["circle_adaptive_disturbed"][key])
+    held = [deg_r <= 2.0, deg_a >= 2.0, better]
+    v = VERDICTS[0] if all(held) else VERDICTS[1] if any(held) else VERDICTS[2]
+    out.append(Claim("b", "with the tip disturbance the robust controller keeps tracking while the adaptive one degrades", v,
+                     f"degradation (RMS after 4 s, with/without F): robust {deg_r:.3g}x, adaptive {deg_a:.3g}x; "
+                     f"with F: robust {m['circle_robust_disturbed'][key]:.4g} m vs adaptive {m['circle_adaptive_disturbed'][key]:.4g} m"))
+    held = []
+    parts = []
+    for c in ("adaptive", "robust"):
+        off, on = m[f"lines_{c}"], m[f"lines_{c}_subtask"]
+        held += [bool(off["collided"]), not bool(on["collided"])]
+        parts.append(f"{c}: without subtask min distance {float(off['min_obstacle_distance']):.3g} m "
+                     f"({'collides' if off['collided'] else 'no collision'}), with subtask {float(on['min_obstacle_distance']):.3g} m "
+                     f"({'collides' if on['collided'] else 'clear of r'})")
+    v = VERDICTS[0] if all(held) else VERDICTS[1] if any(held) else VERDICTS[2]
+    out.append(Claim("c", "without the subtask the robot collides with the obstacles; with it no point comes within r", v, "; ".join(parts)))
+    return out
+
+
+_TABLE_KEYS = ("rms_error", "rms_error_after_4s", "max_error_after_4s", "final_error", "min_obstacle_distance",
+               "collided", "effort", "min_singular_value_J", "n_steps", "status_name", "wall_s")
+
+
+def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick: bool, wall_s: float) -> str:
+    lines = ["# Reproduction of the paper's Section V", ""]
+    if quick:
+        lines += ["**Quick mode** (shortened horizons: a smoke run, not the reproduction).", ""]
+    lines += ["## Claims", "", "| claim | verdict | evidence |", "|---|---|---|"]
+    lines += [f"| ({c.key}) {c.statement} | **{c.verdict}** | {c.evidence} |" for c in claims]
+    lines += ["", "## Runs", "", "| run | " + " | ".join(_TABLE_KEYS) + " | solver |", "|---" * (len(_TABLE_KEYS) + 2) + "|"]
+    for name, m in metrics.items():
+        cells = []
+        for k in _TABLE_KEYS:
+            v = m.get(k)
+            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {m.get('solver')} |")
+    lines += ["", f"Wall time of the whole reproduction: {wall_s:.1f} s (compile included).",
+              "`wall_s` per run includes the compilation of its structure unless the persistent cache held it.", ""]
+    lines += ["Figures: `fig2_circle_poses.png`, `fig3_circle_errors.png`, `fig4_lines_poses.png`, `fig5_lines_errors.png`;"
+              " each run's own folder holds `summary.json`, `trajectory.npz`, `pose.png`, `error.png`.", ""]
+    return "\n".join(lines)
+
+
+def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, progress: bool = True) -> dict:
+    """Run the eight paper runs, write their outputs, the paper-style figures, ``results.json``
+    and ``results.md`` into ``out``.  Every config is validated before anything runs."""
+    import numpy as np
+
+    from .plotting import save_error_figure, save_pose_grid
+    from .runner import atomic_write_text, execute, save_run, to_jsonable, trajectory_arrays
+
+    runs = load_paper_runs(config_dir, quick)  # raises before any output is written
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    metrics, arrays = {}, {}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(runs), desc="paper runs", unit="run")
+    for name, rc in runs.items():
+        res = execute(rc)
+        save_run(out / name, res, rc.scenario)
+        metrics[name] = res.metrics
+        arrays[name] = trajectory_arrays(res, rc.scenario)
+        if bar is not None:
+            bar.set_postfix_str(f"{name}: {res.metrics['status_name']}, {res.wall_s:.1f}s")
+            bar.update()
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t0
+    claims = judge_claims(metrics)
+    kinds = runs["circle_adaptive"].scenario.plant.structure.kinds
+    o = runs["lines_adaptive"].scenario.obstacles
+    obst = (np.asarray(o.centers), np.asarray(o.r), np.asarray(o.R))
+    circle = [n for n in RUN_NAMES if n.startswith("circle")]
+    lines_ = [n for n in RUN_NAMES if n.startswith("lines")]
+    save_pose_grid(out / "fig2_circle_poses.png", {n: arrays[n] for n in circle}, kinds)
+    save_error_figure(out / "fig3_circle_errors.png", {n: arrays[n] for n in circle}, "circle: tracking error")
+    save_pose_grid(out / "fig4_lines_poses.png", {n: arrays[n] for n in lines_}, kinds, obst)
+    save_error_figure(out / "fig5_lines_errors.png", {n: arrays[n] for n in lines_}, "line segments: tracking error")
+    payload = {n: to_jsonable({k: v for k, v in m.items()}) for n, m in metrics.items()}
+    payload_all = dict(payload)
+    atomic_write_text(out / "results.json", json.dumps(payload_all, indent=2))
+    atomic_write_text(out / "claims.json", json.dumps([dataclasses.asdict(c) for c in claims], indent=2))
+    atomic_write_text(out / "results.md", results_markdown(metrics, claims, quick, wall))
+    return {"metrics": metrics, "claims": claims, "wall_s": wall}

@@ -1,0 +1,98 @@
+"""Figures (matplotlib, NumPy arrays in, files out; no pyplot global state).
+
+The run figures follow the paper's Figs. 2-5: robot poses (initial blue, final purple,
+intermediate grey; rigid links thick, soft links thinner), the reference in red, the tip path in
+green, obstacles with their safe distance r (filled) and avoidance distance R (dashed), and the
+tracking-error norm over time.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle as _CirclePatch
+
+
+def draw_poses(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray, xd: np.ndarray, obstacles=None, title=""):
+    """Draw a run in the task plane.
+
+    Args:
+        shapes: ``(k, n_links, m, 2)`` robot shapes at k instants (first = initial, last = final).
+        kinds: link kinds ("rigid"/"soft").
+        x, xd: ``(T, 2)`` tip path and reference.
+        obstacles: optional ``(centers (m, 2), r (m,), R (m,))``.
+    """
+    k = shapes.shape[0]
+    for j in range(k):
+        color = "tab:blue" if j == 0 else ("purple" if j == k - 1 else "0.7")
+        z = 3 if j in (0, k - 1) else 1
+        for i, kind in enumerate(kinds):
+            lw = 3.0 if kind == "rigid" else 1.8
+            ax.plot(shapes[j, i, :, 0], shapes[j, i, :, 1], color=color, lw=lw, zorder=z, solid_capstyle="round")
+    ax.plot(xd[:, 0], xd[:, 1], color="red", lw=1.5, label="reference", zorder=4)
+    ax.plot(x[:, 0], x[:, 1], color="green", lw=1.2, label="tip", zorder=5)
+    if obstacles is not None:
+        for c, r, R in zip(*obstacles):
+            ax.add_patch(_CirclePatch(c, r, color="k", alpha=0.6, zorder=2))
+            ax.add_patch(_CirclePatch(c, R, fill=False, ls="--", color="k", zorder=2))
+    ax.plot([0], [0], "ks", ms=6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+
+
+def draw_error_norms(ax, t: np.ndarray, errors: Mapping[str, np.ndarray], title=""):
+    """‖e(t)‖ of several runs."""
+    for name, en in errors.items():
+        ax.plot(t, en, label=name, lw=1.2)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("‖e‖ [m]")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
+def save_run_figures(out: Path, run: Mapping[str, np.ndarray], kinds, obstacles=None, name="run") -> list[Path]:
+    """``pose.png`` and ``error.png`` of one run (``run`` holds t, x, xd, e, shapes)."""
+    out = Path(out)
+    fig = Figure(figsize=(5, 5))
+    draw_poses(fig.add_subplot(), run["shapes"], kinds, run["x"], run["xd"], obstacles, name)
+    fig.tight_layout()
+    p1 = out / "pose.png"
+    fig.savefig(p1, dpi=110)
+    fig = Figure(figsize=(6, 3))
+    draw_error_norms(fig.add_subplot(), run["t"], {name: np.linalg.norm(run["e"], axis=1)})
+    fig.tight_layout()
+    p2 = out / "error.png"
+    fig.savefig(p2, dpi=110)
+    return [p1, p2]
+
+
+def save_pose_grid(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], kinds, obstacles=None, ncols=2):
+    """Several runs' poses side by side (the paper's Figs. 2 and 4)."""
+    n = len(runs)
+    nrows = (n + ncols - 1) // ncols
+    fig = Figure(figsize=(4.2 * ncols, 4.2 * nrows))
+    for k, (name, run) in enumerate(runs.items()):
+        draw_poses(fig.add_subplot(nrows, ncols, k + 1), run["shapes"], kinds, run["x"], run["xd"], obstacles, name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def save_error_figure(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], title=""):
+    """Error norms of several runs in one plot (the paper's Figs. 3 and 5)."""
+    fig = Figure(figsize=(7, 3.4))
+    draw_error_norms(fig.add_subplot(), next(iter(runs.values()))["t"],
+                     {k: np.linalg.norm(v["e"], axis=1) for k, v in runs.items()}, title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path

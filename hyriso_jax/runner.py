@@ -1,0 +1,130 @@
+"""Run one configured scenario and write its outputs (used by ``hyriso run``, ``hyriso
+reproduce``, the experiments and the tests alike)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .config import RunConfig
+from .kinematics import robot_shape
+from .metrics import run_metrics, status_name
+from .simulate import Scenario, SolverConfig, Trajectory, simulate
+
+
+@dataclasses.dataclass
+class RunResult:
+    name: str
+    trajectory: Trajectory
+    metrics: dict[str, Any]  # NumPy / Python values
+    wall_s: float  # wall time of the call (compile included the first time a structure is seen)
+    solver: SolverConfig
+
+
+@eqx.filter_jit
+def _simulate_with_metrics(scenario: Scenario, solver: SolverConfig):
+    traj = simulate(scenario, solver)
+    return traj, run_metrics(traj, scenario)
+
+
+def with_horizon(rc: RunConfig, horizon: float, n_save: int | None = None) -> RunConfig:
+    """A copy of a run config with another horizon (and save-grid size)."""
+    sc = eqx.tree_at(lambda s: s.t1, rc.scenario, jnp.asarray(float(horizon), rc.scenario.t1.dtype))
+    solver = rc.solver if n_save is None else dataclasses.replace(rc.solver, n_save=int(n_save))
+    return RunConfig(rc.name, sc, solver, rc.source)
+
+
+def execute(rc: RunConfig) -> RunResult:
+    """Simulate a run and compute its metrics (one jit-compiled call)."""
+    t0 = time.perf_counter()
+    traj, m = _simulate_with_metrics(rc.scenario, rc.solver)
+    traj, m = jax.block_until_ready((traj, m))
+    wall = time.perf_counter() - t0
+    metrics = {k: np.asarray(v) for k, v in m.items()}
+    metrics = {k: (v.item() if v.ndim == 0 else v) for k, v in metrics.items()}
+    metrics["status_name"] = status_name(metrics["status"])
+    metrics["wall_s"] = wall
+    metrics["solver"] = rc.solver.solver
+    return RunResult(rc.name, traj, metrics, wall, rc.solver)
+
+
+def to_jsonable(x):
+    """NumPy/JAX values → plain JSON values (inf/NaN as strings, so the JSON stays standard)."""
+    if isinstance(x, dict):
+        return {k: to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return to_jsonable(np.asarray(x).tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if np.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else "nan")
+    return x
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write a file atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -> dict[str, np.ndarray]:
+    """The saved arrays of a run plus robot shapes at ``n_poses`` instants (for the figures)."""
+    tr = result.trajectory
+    out = {k: np.asarray(getattr(tr, k)) for k in ("t", "q", "qd", "x", "xd", "e", "p", "s", "sigma_min")}
+    if tr.theta_hat is not None:
+        out["theta_hat"] = np.asarray(tr.theta_hat)
+    valid = np.flatnonzero(np.asarray(tr.valid))
+    idx = valid[np.linspace(0, len(valid) - 1, n_poses).round().astype(int)]
+    q_sel = jnp.asarray(out["q"][idx])
+    out["shapes"] = np.asarray(jax.vmap(lambda q: robot_shape(scenario.plant, q))(q_sel))
+    out["pose_times"] = out["t"][idx]
+    return out
+
+
+def save_run(out: Path, result: RunResult, scenario: Scenario) -> dict[str, Path]:
+    """Write ``summary.json``, ``trajectory.npz`` and the figures of one run into ``out``."""
+    from .plotting import save_run_figures
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = trajectory_arrays(result, scenario)
+    summary = {"name": result.name, "metrics": to_jsonable(result.metrics)}
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **{k: v for k, v in arrays.items() if k not in ("shapes", "pose_times")})
+    atomic_write_bytes(out / "trajectory.npz", buf.getvalue())
+    obst = None
+    if scenario.obstacles is not None:
+        o = scenario.obstacles
+        obst = (np.asarray(o.centers), np.asarray(o.r), np.asarray(o.R))
+    figs = save_run_figures(out, arrays, scenario.plant.structure.kinds, obst, result.name)
+    return {"summary": out / "summary.json", "trajectory": out / "trajectory.npz", "figures": figs}
