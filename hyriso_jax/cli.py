@@ -1,4 +1,4 @@
-"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``.
+"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``, ``sweep``, ``run-sample``.
 
 Every sub-command validates its inputs before any compute starts (a bad config writes no
 output) and calls the same library functions that the experiments and tests call.
@@ -62,6 +62,45 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .config import load_sweep
+    from .sweep import SweepError, run_sweep
+
+    cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed)
+    try:
+        summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress)
+    except SweepError as exc:
+        print(f"hyriso: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished chunks are kept in {args.out}; run the same command again to resume", file=sys.stderr)
+        return 130
+    for c, e in summary["controllers"].items():
+        s = e["metrics"]["rms_error"]
+        print(f"{c}: failure rate {e['failure_rate']:.3g}, RMS error p50 {s['p50']:.4g} m, p95 {s['p95']:.4g} m")
+    print(f"wrote {args.out}/summary.json and report.md ({summary['n_samples']} samples, {summary['wall_s']:.1f} s)")
+    return 0
+
+
+def _cmd_run_sample(args) -> int:
+    """Re-run sample INDEX of a sweep alone (e.g. a failed one), with every controller."""
+    import equinox as eqx
+
+    from .config import RunConfig, load_sweep
+    from .runner import execute, save_run
+    from .uncertainty import sample_key
+
+    cfg = load_sweep(args.config, seed=args.seed)
+    sc = cfg.model.sample_scenario(sample_key(cfg.seed, args.index), cfg.run.scenario)
+    for name, ctrl in cfg.controllers.items():
+        rc = RunConfig(f"{cfg.name}_sample{args.index}_{name}", eqx.tree_at(lambda s: s.controller, sc, ctrl), cfg.run.solver, cfg.source)
+        res = execute(rc)
+        out = Path(args.out) / name
+        save_run(out, res, rc.scenario)
+        print(f"{name}: status {res.metrics['status_name']}, rms error {res.metrics['rms_error']:.4g} m -> {out}/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hyriso", description="Hybrid rigid-soft robot simulation and control")
     sub = p.add_subparsers(dest="command", required=True)
@@ -79,6 +118,20 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--configs", type=Path, default=None, help="folder of the paper's run configs (default configs/paper)")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
     rp.set_defaults(func=_cmd_reproduce)
+    sw = sub.add_parser("sweep", help="Monte-Carlo sweep over sampled plants (chunked, resumable)")
+    sw.add_argument("config", help="a sweep TOML file (e.g. configs/sweeps/circle_pm20.toml)")
+    sw.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
+    sw.add_argument("--samples", type=int, help="number of samples N (overrides the config)")
+    sw.add_argument("--chunk", type=int, help="chunk size B (overrides the config)")
+    sw.add_argument("--seed", type=int, help="seed (overrides the config)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
+    rs = sub.add_parser("run-sample", help="re-run one sample of a sweep alone (all its controllers)")
+    rs.add_argument("config", help="the sweep TOML file")
+    rs.add_argument("index", type=int, help="the sample index")
+    rs.add_argument("--seed", type=int, help="seed (overrides the config)")
+    rs.add_argument("--out", default="runs/sample", help="output folder")
+    rs.set_defaults(func=_cmd_run_sample)
     return p
 
 

@@ -397,3 +397,71 @@ def load_run(path: str | Path) -> RunConfig:
     """Read and validate a run config file (``configs/paper/*.toml``)."""
     path = Path(path)
     return run_from_dict(read_run_toml(path), str(path), path.parent)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sweep configurations (nominal run + controllers + uncertainty)
+# ---------------------------------------------------------------------------------------------
+
+_SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "controllers", "uncertainty"}
+_UNC_KEYS = {"default", "params", "q0", "disturbance", "obstacles"}
+
+
+class SweepConfig:
+    """A validated sweep: the nominal ``run``, the ``controllers`` to compare, the ``model``."""
+
+    def __init__(self, name, run, controllers, model, samples, chunk, seed, source, raw):
+        self.name, self.run, self.controllers, self.model = name, run, controllers, model
+        self.samples, self.chunk, self.seed, self.source, self.raw = samples, chunk, seed, source, raw
+
+
+def _int(where, v, minimum):
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        raise ConfigError(f"{where}: expected an integer >= {minimum}, got {v!r}")
+    return v
+
+
+def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty"):
+    """Build the :class:`~hyriso_jax.uncertainty.UncertaintyModel` of an ``[uncertainty]`` table."""
+    from .uncertainty import UncertaintyError, make_uncertainty
+
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a table")
+    _check_keys(where, d, _UNC_KEYS)
+    kw: dict[str, Any] = {}
+    if "q0" in d:
+        _check_keys(f"{where}.q0", d["q0"], {"halfwidth"}, {"halfwidth"})
+        kw["q0_halfwidth"] = _scalar_or_vector(f"{where}.q0.halfwidth", d["q0"]["halfwidth"])
+    if "disturbance" in d:
+        dd = d["disturbance"]
+        _check_keys(f"{where}.disturbance", dd, {"magnitude_rel", "angle", "onset"})
+        for key, arg in (("magnitude_rel", "force_rel"), ("angle", "force_angle"), ("onset", "onset_halfwidth")):
+            if key in dd:
+                kw[arg] = _number(f"{where}.disturbance.{key}", dd[key])
+    if "obstacles" in d:
+        _check_keys(f"{where}.obstacles", d["obstacles"], {"halfwidth"}, {"halfwidth"})
+        kw["obstacle_halfwidth"] = _number(f"{where}.obstacles.halfwidth", d["obstacles"]["halfwidth"])
+    try:
+        return make_uncertainty(robot, params=d.get("params", {}), default=d.get("default"), **kw)
+    except UncertaintyError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None = None, seed: int | None = None) -> SweepConfig:
+    """Read and validate a sweep config (``configs/sweeps/*.toml``); CLI overrides win."""
+    path = Path(path)
+    data = read_toml(path)
+    src = str(path)
+    _check_keys(src, data, _SWEEP_KEYS, {"run", "controllers", "uncertainty"})
+    run = load_run(path.parent / data["run"]) if (path.parent / data["run"]).is_file() else load_run(data["run"])
+    robot = run.scenario.plant
+    if not isinstance(data["controllers"], dict) or not data["controllers"]:
+        raise ConfigError(f"{src}: controllers: expected one or more tables [controllers.NAME]")
+    controllers = {name: _controller(f"{src}: controllers.{name}", tbl, robot, path.parent)
+                   for name, tbl in data["controllers"].items()}
+    model = uncertainty_from_dict(data["uncertainty"], robot, f"{src}: uncertainty")
+    samples = _int(f"{src}: samples", samples if samples is not None else data.get("samples", 1000), 1)
+    chunk = _int(f"{src}: chunk", chunk if chunk is not None else data.get("chunk", 64), 1)
+    seed = _int(f"{src}: seed", seed if seed is not None else data.get("seed", 0), 0)
+    raw = dict(data, samples=samples, chunk=chunk, seed=seed, run=str(run.source))
+    return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw)

@@ -1,0 +1,87 @@
+"""Batches of sampled plants under one or more controllers in one jit-compiled call.
+
+``batch_metrics`` samples plant i from ``(seed, i)``, runs every controller on it and returns
+per-sample metrics and status: ``jax.vmap`` over the samples, wrapped in ``jax.shard_map`` over
+all local devices (an adaptive-step while-loop auto-sharded by ``jit`` is very slow, so each
+device runs its own vmapped solve on its slice of the indices).  Multi-host: initialise
+``jax.distributed`` first; ``jax.devices()`` then spans every host and the same call shards
+over all of them (see the README).
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import PartitionSpec as P
+from jaxtyping import Array, Int
+
+from .controllers import Controller
+from .metrics import run_metrics
+from .regressor import theta
+from .simulate import Scenario, SolverConfig, _solve, _trajectory
+from .uncertainty import UncertaintyModel, sample_key
+
+
+def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Controller], model: UncertaintyModel,
+                config: SolverConfig):
+    sc = model.sample_scenario(sample_key(seed, index), nominal)
+    th_true = theta(sc.plant)
+    out = {"index": index, "params": jnp.concatenate([sc.plant.lengths, sc.plant.values, sc.plant.gains])}
+    for name, ctrl in controllers.items():
+        sci = eqx.tree_at(lambda s: s.controller, sc, ctrl)
+        traj = _trajectory(sci, config, _solve(sci, config))
+        m = run_metrics(traj, sci)
+        m["theta_error_norm"] = jnp.sqrt(jnp.sum((ctrl.theta0 - th_true) ** 2))  # ‖Θ₀ − Θ₂‖
+        m["bound_holds"] = m["theta_error_norm"] <= ctrl.rho  # eq. (11) with the configured ρ
+        out[name] = m
+    return out
+
+
+def _batch(indices, seed, nominal, controllers, model, config):
+    return jax.vmap(lambda i: _one_sample(i, seed, nominal, controllers, model, config))(indices)
+
+
+@eqx.filter_jit
+def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
+    if n_devices == 1:
+        return _batch(indices, seed, nominal, controllers, model, config)
+    mesh = jax.make_mesh((n_devices,), ("samples",), devices=jax.devices()[:n_devices])
+    arrays, static = eqx.partition((nominal, controllers, model), eqx.is_array)
+
+    def per_device(idx, seed_, arrays_):
+        nominal_, controllers_, model_ = eqx.combine(arrays_, static)
+        return _batch(idx, seed_, nominal_, controllers_, model_, config)
+
+    f = jax.shard_map(per_device, mesh=mesh, in_specs=(P("samples"), P(), P()), out_specs=P("samples"), check_vma=False)
+    return f(indices, seed, arrays)
+
+
+def batch_metrics(
+    nominal: Scenario,
+    controllers: Mapping[str, Controller],
+    model: UncertaintyModel,
+    seed: int,
+    indices: Int[Array, " B"] | np.ndarray,
+    config: SolverConfig = SolverConfig(),
+    n_devices: int | None = None,
+) -> dict:
+    """Simulate samples ``indices`` of the sweep ``(model, seed)`` under every controller.
+
+    Returns ``{"index": (B,), "params": (B, k) sampled parameters, name: {metric: (B, ...)}}``
+    for each controller ``name``; ``status`` (0 = success) is among each controller's metrics.
+    The batch is padded to a multiple of the device count and trimmed again, so a chunk of any
+    size runs on any number of devices with identical per-sample results.  Changing numeric
+    values (seed, indices, gains, nominal parameters) never retraces; changing B does.
+    """
+    n_devices = n_devices or len(jax.devices())
+    idx = np.asarray(indices, dtype=np.int32).reshape(-1)
+    B = idx.shape[0]
+    pad = (-B) % n_devices
+    idx_p = np.concatenate([idx, np.repeat(idx[-1:], pad)]) if pad else idx
+    out = _batch_sharded(jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config,
+                         n_devices)
+    return jax.tree.map(lambda x: x[:B], out) if pad else out

@@ -1,0 +1,260 @@
+"""Monte-Carlo sweeps: chunked, resumable, aggregated (``hyriso sweep``).
+
+Samples ``0 … N−1`` run in chunks of B (each one jit-compiled ``batch_metrics`` call); every
+finished chunk is written atomically to ``DIR/chunks/`` next to ``DIR/manifest.json``.  Running
+the same command again skips the finished chunks, so an interrupted sweep (Ctrl-C, ``kill -9``)
+loses at most the chunk in flight and ends with results identical to an uninterrupted run.  A
+different config (or N, B, seed) for an existing DIR is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .batch import batch_metrics
+from .config import ConfigError, SweepConfig, read_run_toml
+from .metrics import status_name
+from .runner import atomic_write_bytes, atomic_write_text, to_jsonable
+
+STAT_METRICS = ("rms_error", "rms_error_after_4s", "max_error_after_4s", "final_error", "effort",
+                "min_obstacle_distance", "time_inside_r", "min_singular_value_J", "n_steps", "theta_error_norm")
+MANIFEST_VERSION = 1
+
+
+class SweepError(RuntimeError):
+    """A sweep cannot proceed (e.g. DIR holds a different sweep)."""
+
+
+def fingerprint(cfg: SweepConfig) -> str:
+    """A hash of everything that decides the results (sweep table, resolved run config, N, B, seed)."""
+    payload = {"sweep": cfg.raw, "run": read_run_toml(cfg.run.source), "version": MANIFEST_VERSION}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _chunk_path(out: Path, start: int, stop: int) -> Path:
+    return out / "chunks" / f"chunk_{start:08d}_{stop:08d}.npz"
+
+
+def chunk_plan(n: int, b: int) -> list[tuple[int, int]]:
+    return [(s, min(s + b, n)) for s in range(0, n, b)]
+
+
+def _flatten(out: dict) -> dict[str, np.ndarray]:
+    flat = {}
+    for k, v in out.items():
+        if isinstance(v, dict):
+            for m, arr in v.items():
+                flat[f"{k}/{m}"] = np.asarray(arr)
+        else:
+            flat[k] = np.asarray(v)
+    return flat
+
+
+def _prepare(out: Path, cfg: SweepConfig) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "chunks").mkdir(exist_ok=True)
+    fp = fingerprint(cfg)
+    man_path = out / "manifest.json"
+    manifest = {
+        "version": MANIFEST_VERSION, "name": cfg.name, "fingerprint": fp, "config": to_jsonable(cfg.raw),
+        "samples": cfg.samples, "chunk": cfg.chunk, "seed": cfg.seed, "controllers": list(cfg.controllers),
+        "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
+    }
+    if man_path.exists():
+        old = json.loads(man_path.read_text())
+        if old.get("fingerprint") != fp:
+            raise SweepError(
+                f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ); "
+                "use another --out folder or delete this one"
+            )
+    else:
+        atomic_write_text(man_path, json.dumps(manifest, indent=2))
+    return manifest
+
+
+def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chunks: int | None = None) -> dict:
+    """Run (or resume) a sweep into ``out``; returns the summary (also written to disk).
+
+    ``max_chunks`` stops after that many newly computed chunks (for tests of resumption).
+    """
+    out = Path(out)
+    _prepare(out, cfg)
+    plan = chunk_plan(cfg.samples, cfg.chunk)
+    todo = [(s, e) for s, e in plan if not _chunk_path(out, s, e).exists()]
+    done0 = cfg.samples - sum(e - s for s, e in todo)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cfg.samples, initial=done0, desc=cfg.name, unit="sample", smoothing=0.1)
+    t0 = time.perf_counter()
+    computed = 0
+    try:
+        for s, e in todo:
+            if max_chunks is not None and computed >= max_chunks:
+                break
+            # pad the last chunk to B so that every chunk reuses one compiled program
+            idx = np.arange(s, s + cfg.chunk)
+            idx = np.minimum(idx, e - 1)
+            res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver)
+            flat = {k: v[: e - s] for k, v in _flatten(res).items()}
+            import io
+
+            buf = io.BytesIO()
+            np.savez(buf, **flat)
+            atomic_write_bytes(_chunk_path(out, s, e), buf.getvalue())
+            computed += 1
+            if bar is not None:
+                bar.update(e - s)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    timing_path = out / "timing.json"
+    timing = json.loads(timing_path.read_text()) if timing_path.exists() else {"wall_s": 0.0, "sessions": 0}
+    timing = {"wall_s": timing["wall_s"] + wall, "sessions": timing["sessions"] + 1}
+    atomic_write_text(timing_path, json.dumps(timing))
+    if any(not _chunk_path(out, s, e).exists() for s, e in plan):
+        return {"complete": False, "chunks_done": len(plan) - sum(not _chunk_path(out, s, e).exists() for s, e in plan)}
+    summary = aggregate(out, cfg)
+    summary["wall_s"] = timing["wall_s"]
+    atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
+    write_report(out, summary)
+    return summary
+
+
+def load_results(out: str | Path) -> dict[str, np.ndarray]:
+    """All finished chunks of a sweep folder, concatenated in sample order."""
+    out = Path(out)
+    files = sorted((out / "chunks").glob("chunk_*.npz"))
+    parts = [dict(np.load(f)) for f in files]
+    if not parts:
+        return {}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    if x.size == 0:
+        return {k: float("nan") for k in ("mean", "std", "p5", "p50", "p95", "max")}
+    return {"mean": float(np.mean(x)), "std": float(np.std(x)), "p5": float(np.percentile(x, 5)),
+            "p50": float(np.percentile(x, 50)), "p95": float(np.percentile(x, 95)), "max": float(np.max(x))}
+
+
+def aggregate(out: str | Path, cfg: SweepConfig) -> dict[str, Any]:
+    """Statistics per controller and metric over the successful samples, failure and collision
+    rates, the robust bound (11), and paired comparisons of the controllers."""
+    r = load_results(out)
+    idx = r["index"]
+    names = list(cfg.controllers)
+    summary: dict[str, Any] = {"name": cfg.name, "n_samples": int(idx.size), "controllers": {}, "paired": {}}
+    ok = {}
+    n_failed_any = np.zeros(idx.size, bool)
+    for c in names:
+        status = r[f"{c}/status"]
+        ok[c] = status == 0
+        n_failed_any |= ~ok[c]
+        entry: dict[str, Any] = {
+            "n_failed": int((~ok[c]).sum()),
+            "failure_rate": float((~ok[c]).mean()),
+            "failures": [{"index": int(i), "reason": status_name(s)} for i, s in zip(idx[~ok[c]], status[~ok[c]])],
+            "collision_rate": float(r[f"{c}/collided"][ok[c]].mean()) if ok[c].any() else float("nan"),
+            "bound_violation_rate": float((~r[f"{c}/bound_holds"]).mean()),
+            "metrics": {m: _stats(_finite(r[f"{c}/{m}"][ok[c]])) for m in STAT_METRICS
+                        if f"{c}/{m}" in r and np.isfinite(r[f"{c}/{m}"][ok[c]].astype(float)).any()},
+        }
+        summary["controllers"][c] = entry
+    summary["n_failed"] = int(n_failed_any.sum())
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            both = ok[a] & ok[b]
+            for m in ("rms_error", "rms_error_after_4s"):
+                xa, xb = r[f"{a}/{m}"][both], r[f"{b}/{m}"][both]
+                summary["paired"][f"{a} vs {b}: {m}"] = {
+                    "n": int(both.sum()),
+                    "fraction_a_better": float(np.mean(xa < xb)) if both.any() else float("nan"),
+                    "median_difference_a_minus_b": float(np.median(xa - xb)) if both.any() else float("nan"),
+                }
+    # the most influential sampled parameters (|Spearman ρ| with the RMS error), per controller
+    pnames = cfg.run.scenario.plant.parameter_names()
+    params = r["params"]
+    infl = {}
+    for c in names:
+        y = r[f"{c}/rms_error"][ok[c]]
+        scores = {}
+        for k, pn in enumerate(pnames):
+            x = params[ok[c], k]
+            if y.size > 2 and np.ptp(x) > 0:
+                scores[pn] = float(abs(np.corrcoef(_rank(x), _rank(y))[0, 1]))
+        infl[c] = dict(sorted(scores.items(), key=lambda kv: -kv[1])[:5])
+    summary["influence"] = infl
+    return summary
+
+
+def _finite(x):
+    x = np.asarray(x, dtype=float)
+    return x[np.isfinite(x)]
+
+
+def _rank(x):
+    return np.argsort(np.argsort(x)).astype(float)
+
+
+def write_report(out: Path, summary: dict) -> None:
+    """Plots (ECDF of the RMS error; error against the most influential parameters) and
+    ``report.md`` embedding them."""
+    from matplotlib.figure import Figure
+
+    out = Path(out)
+    r = load_results(out)
+    names = list(summary["controllers"])
+    fig = Figure(figsize=(6, 3.6))
+    ax = fig.add_subplot()
+    for c in names:
+        ok = r[f"{c}/status"] == 0
+        x = np.sort(r[f"{c}/rms_error"][ok])
+        ax.step(x, np.arange(1, x.size + 1) / max(x.size, 1), where="post", label=c)
+    ax.set_xscale("log")
+    ax.set_xlabel("RMS tracking error [m]")
+    ax.set_ylabel("fraction of samples")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "ecdf_rms_error.png", dpi=110)
+    pnames = json.loads((out / "manifest.json").read_text())["parameter_names"]
+    fig = Figure(figsize=(4 * 3, 3.2 * len(names)))
+    for row, c in enumerate(names):
+        ok = r[f"{c}/status"] == 0
+        top = list(summary["influence"][c])[:3]
+        for col, pn in enumerate(top):
+            ax = fig.add_subplot(len(names), 3, row * 3 + col + 1)
+            ax.scatter(r["params"][ok, pnames.index(pn)], r[f"{c}/rms_error"][ok], s=4, alpha=0.5)
+            ax.set_xlabel(pn)
+            ax.set_ylabel(f"{c}: RMS error [m]")
+            ax.set_yscale("log")
+    fig.tight_layout()
+    fig.savefig(out / "error_vs_parameters.png", dpi=110)
+    lines = [f"# Sweep {summary['name']}", "", f"{summary['n_samples']} samples, {summary['n_failed']} failed in at least one controller,"
+             f" {summary.get('wall_s', float('nan')):.1f} s of compute.", "",
+             "| controller | failure rate | collision rate | bound (11) violated | RMS error p5 | p50 | p95 | max |", "|---|---|---|---|---|---|---|---|"]
+    for c, e in summary["controllers"].items():
+        s = e["metrics"]["rms_error"]
+        lines.append(f"| {c} | {e['failure_rate']:.3g} | {e['collision_rate']:.3g} | {e['bound_violation_rate']:.3g} | "
+                     f"{s['p5']:.4g} | {s['p50']:.4g} | {s['p95']:.4g} | {s['max']:.4g} |")
+    lines += ["", "## Paired comparisons (same samples)", "", "| comparison | n | fraction A better | median A − B |", "|---|---|---|---|"]
+    for k, v in summary["paired"].items():
+        lines.append(f"| {k} | {v['n']} | {v['fraction_a_better']:.3g} | {v['median_difference_a_minus_b']:.4g} |")
+    lines += ["", "![ECDF of the RMS error](ecdf_rms_error.png)", "", "## Most influential parameters (|Spearman ρ| with the RMS error)", ""]
+    for c, d in summary["influence"].items():
+        lines.append(f"- {c}: " + ", ".join(f"{k} ({v:.2f})" for k, v in d.items()))
+    lines += ["", "![error against parameters](error_vs_parameters.png)", ""]
+    fails = [(c, f) for c, e in summary["controllers"].items() for f in e["failures"]]
+    if fails:
+        lines += ["## Failed samples", "", "Re-run one alone: `hyriso run-sample SWEEP.toml INDEX` (sample INDEX of this seed).", ""]
+        lines += [f"- {c}: sample {f['index']} ({f['reason']})" for c, f in fails[:200]]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
