@@ -31,7 +31,7 @@ from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
-SOLVERS = ("tsit5", "dopri5", "dopri8", "bosh3", "kvaerno5", "kvaerno3")
+SOLVERS = ("tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "kvaerno5", "kvaerno3")
 
 
 class Scenario(eqx.Module):
@@ -160,6 +160,10 @@ class Trajectory(eqx.Module):
 
 
 def _solver(config: SolverConfig):
+    if config.solver == "rodas4":
+        from .solvers import Rodas4
+
+        return Rodas4()
     if config.solver in ("kvaerno5", "kvaerno3"):
         import optimistix as optx
 

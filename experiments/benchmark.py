@@ -1,0 +1,310 @@
+"""Benchmarks of hyriso_jax (results to JSON + Markdown; never a timed unit test).
+
+Sections:
+  model  — jitted M, C·v, Y₂ and forward dynamics of the paper robot: compile time, one call,
+           and per state vmapped over 1024 states.
+  batch  — the paper's circle scenario under each controller: wall time and samples/s for a
+           range of batch sizes B (one jit-compiled vmapped call), the same samples as a Python
+           loop of single solves, SciPy solve_ivp(LSODA) on the same model through jitted
+           NumPy-callable functions, and the ratios measured in the same run; compile time cold
+           and warm (persistent compilation cache, in a new process).
+  solvers — explicit vs implicit/Rosenbrock solvers on the stiff robust loop: steps, wall time
+           and max tip deviation from a tight-tolerance reference solve.
+
+Usage:
+  python experiments/benchmark.py --out benchmarks            # model + solvers + batch (long)
+  python experiments/benchmark.py --quick --out /tmp/bench    # a smoke run (CI)
+  python experiments/benchmark.py --sections batch --batch-sizes 1,16,64 --horizon 24
+
+The machine is shared and noisy: compare the ratios measured within one run, not absolute times
+across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import hyriso_jax as hj  # noqa: E402
+from hyriso_jax import config as hconfig  # noqa: E402
+from hyriso_jax.batch import batch_metrics  # noqa: E402
+from hyriso_jax.runner import with_horizon  # noqa: E402
+from hyriso_jax.uncertainty import make_uncertainty, sample_key  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _time(f, *args, repeat=5, number=1):
+    """Best-of-``repeat`` wall time of ``number`` calls (result blocked on)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            out = f(*args)
+        jax.block_until_ready(out)
+        best = min(best, (time.perf_counter() - t0) / number)
+    return best
+
+
+def bench_model(quick: bool) -> list[dict]:
+    import importlib
+
+    dyn = importlib.import_module("hyriso_jax.dynamics")
+    robot = hj.paper_robot()
+    rng = np.random.default_rng(0)
+    B = 1024
+    q = jnp.asarray(rng.uniform(-1, 1, (B, 4)))
+    qd = jnp.asarray(rng.uniform(-1, 1, (B, 4)))
+    v = jnp.asarray(rng.uniform(-1, 1, (B, 4)))
+    a = jnp.asarray(rng.uniform(-1, 1, (B, 4)))
+    fns = {
+        "M(q)": (lambda r, q, qd, v, a: hj.mass_matrix(r, q)),
+        "C(q,qd) v": (lambda r, q, qd, v, a: hj.coriolis_matrix(r, q, qd) @ v),
+        "Y2(q,qd,v,a)": (lambda r, q, qd, v, a: hj.regressor(r, q, qd, v, a)),
+        "forward dynamics": (lambda r, q, qd, v, a: dyn.forward_dynamics(r, q, qd, v)),
+    }
+    rows = []
+    for name, f in fns.items():
+        one = jax.jit(f)
+        t0 = time.perf_counter()
+        jax.block_until_ready(one(robot, q[0], qd[0], v[0], a[0]))
+        compile_one = time.perf_counter() - t0
+        t_one = _time(one, robot, q[0], qd[0], v[0], a[0], repeat=5, number=200 if not quick else 20)
+        vm = jax.jit(jax.vmap(f, in_axes=(None, 0, 0, 0, 0)))
+        t0 = time.perf_counter()
+        jax.block_until_ready(vm(robot, q, qd, v, a))
+        compile_vm = time.perf_counter() - t0
+        t_vm = _time(vm, robot, q, qd, v, a, repeat=5, number=20 if not quick else 3)
+        rows.append({"function": name, "compile_s": compile_one, "compile_vmap_s": compile_vm,
+                     "one_call_us": t_one * 1e6, "vmap1024_per_state_us": t_vm / B * 1e6})
+        print(f"  {name:18s} compile {compile_one:.2f}s  one call {t_one * 1e6:7.1f} us  vmapped {t_vm / B * 1e6:6.3f} us/state", flush=True)
+    return rows
+
+
+def _circle_run(kind: str, horizon: float):
+    rc = hconfig.load_run(ROOT / "configs" / "paper" / f"circle_{kind}.toml")
+    n_save = int(round(horizon * 10)) + 1  # the metrics need only a coarse grid
+    return with_horizon(rc, horizon, n_save)
+
+
+def _flat_rhs(rc):
+    """The closed loop as a NumPy-callable (t, y) -> dy for SciPy, jitted, plus its Jacobian."""
+    from jax.flatten_util import ravel_pytree
+
+    from hyriso_jax.simulate import _state0, vector_field
+
+    sc = rc.scenario
+    y0, unravel = ravel_pytree(_state0(sc))
+
+    def f(t, y):
+        return ravel_pytree(vector_field(t, unravel(y), sc))[0]
+
+    fj = jax.jit(f)
+    jj = jax.jit(jax.jacfwd(f, argnums=1))
+    return (lambda t, y: np.asarray(fj(t, y))), (lambda t, y: np.asarray(jj(t, y))), np.asarray(y0), unravel
+
+
+def _scipy_solve(rc, rtol, atol):
+    from scipy.integrate import solve_ivp
+
+    fun, jac, y0, unravel = _flat_rhs(rc)
+    fun(0.0, y0)
+    jac(0.0, y0)  # compile outside the timing
+    t1 = float(rc.scenario.t1)
+    t0 = time.perf_counter()
+    sol = solve_ivp(fun, (0.0, t1), y0, method="LSODA", rtol=rtol, atol=atol, jac=jac, dense_output=False)
+    wall = time.perf_counter() - t0
+    q_end = sol.y[: rc.scenario.q0.shape[0], -1]
+    return wall, q_end, sol.nfev, sol.status
+
+
+def bench_batch(quick: bool, batch_sizes: list[int], horizon: float, kinds: list[str], loop_n: int, scipy_n: int) -> dict:
+    out = {}
+    for kind in kinds:
+        rc = _circle_run(kind, horizon)
+        robot = rc.scenario.plant
+        model = make_uncertainty(robot, default={"dist": "uniform_rel", "rel": 0.2})
+        ctrls = {kind: rc.scenario.controller}
+        rows = []
+        for B in batch_sizes:
+            idx = np.arange(B)
+            t0 = time.perf_counter()
+            res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx, rc.solver))
+            first = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx + B, rc.solver))
+            wall = time.perf_counter() - t0
+            steps = np.asarray(res[kind]["n_steps"])
+            rows.append({"B": B, "compile_plus_first_s": first, "wall_s": wall, "per_sample_s": wall / B,
+                         "samples_per_s": B / wall, "max_steps": int(steps.max()), "mean_steps": float(steps.mean()),
+                         "failed": int((np.asarray(res[kind]["status"]) != 0).sum())})
+            print(f"  {kind} B={B:5d}: {wall:8.2f}s  {B / wall:8.2f} samples/s  steps mean {steps.mean():.0f} max {steps.max()}", flush=True)
+        # Python loop of single solves (what a user writes without vmap): B = 1 calls
+        from hyriso_jax.runner import execute
+
+        loop_times = []
+        for i in range(loop_n):
+            sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
+            r = execute(hconfig.RunConfig("loop", sc, rc.solver, "bench"))
+            loop_times.append(r.wall_s)
+        loop_per = float(np.median(loop_times[1:] if len(loop_times) > 1 else loop_times))
+        # SciPy LSODA on the same samples
+        scipy_times, agree = [], []
+        for i in range(scipy_n):
+            sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
+            rci = hconfig.RunConfig("scipy", sc, rc.solver, "bench")
+            wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol)
+            scipy_times.append(wall)
+            tr = hj_simulate(rci)
+            valid = np.asarray(tr.valid)
+            q_jax = np.asarray(tr.q)[valid][-1]
+            x_j = np.asarray(hj.tip_position(sc.plant, jnp.asarray(q_jax)))
+            x_s = np.asarray(hj.tip_position(sc.plant, jnp.asarray(q_end)))
+            agree.append(float(np.linalg.norm(x_j - x_s)))
+        scipy_per = float(np.median(scipy_times)) if scipy_times else float("nan")
+        for row in rows:
+            row["speedup_vs_lsoda"] = scipy_per / row["per_sample_s"]
+            row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
+        out[kind] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per,
+                     "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": rc.solver.solver,
+                     "rtol": rc.solver.rtol, "atol": rc.solver.atol}
+        print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
+    return out
+
+
+def hj_simulate(rc):
+    from hyriso_jax.simulate import simulate
+
+    return jax.block_until_ready(simulate(rc.scenario, rc.solver))
+
+
+def bench_compile_cache(horizon: float) -> dict:
+    """Cold compile, then warm from the persistent cache in a new process."""
+    import tempfile
+
+    cache = tempfile.mkdtemp(prefix="hyriso_cache_")
+    code = (
+        "import time, jax; jax.config.update('jax_enable_x64', True);"
+        f"jax.config.update('jax_compilation_cache_dir', {cache!r});"
+        "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0.0);"
+        "jax.config.update('jax_persistent_cache_min_entry_size_bytes', 0);"
+        "t0 = time.perf_counter();"
+        "import numpy as np; from hyriso_jax import config as C; from hyriso_jax.runner import with_horizon, execute;"
+        f"rc = with_horizon(C.load_run({str(ROOT / 'configs/paper/circle_adaptive.toml')!r}), {horizon}, 11);"
+        "r = execute(rc); print(time.perf_counter() - t0)"
+    )
+    times = []
+    for _ in range(2):
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        times.append(float(res.stdout.strip().splitlines()[-1]))
+    return {"cold_s": times[0], "warm_s": times[1], "note": "process start to first result of a short adaptive circle run"}
+
+
+def bench_solvers(quick: bool, horizon: float) -> list[dict]:
+    from hyriso_jax.simulate import simulate
+
+    rows = []
+    for kind in ("adaptive", "robust"):
+        rc = _circle_run(kind, horizon)
+        rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, n_save=int(horizon * 100) + 1), rc.source)
+        ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
+        cands = [("tsit5", 1e-6, 1e-8), ("dopri5", 1e-6, 1e-8), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-4, 1e-6)]
+        if not quick:
+            cands.append(("kvaerno5", 1e-6, 1e-8))
+        for solver, rtol, atol in cands:
+            cfg = dataclasses.replace(rc.solver, solver=solver, rtol=rtol, atol=atol, max_steps=400_000)
+            tr = jax.block_until_ready(simulate(rc.scenario, cfg))
+            wall = _time(lambda: simulate(rc.scenario, cfg), repeat=2 if not quick else 1)
+            dev = float(np.nanmax(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1)))
+            rows.append({"controller": kind, "solver": solver, "rtol": rtol, "atol": atol, "steps": int(tr.n_steps),
+                         "rejected": int(tr.n_rejected), "wall_s": wall, "max_tip_deviation_m": dev, "status": int(tr.status)})
+            print(f"  {kind:8s} {solver:8s} rtol {rtol:g}: {int(tr.n_steps):6d} steps {wall:7.2f}s  tip dev {dev:.2e}", flush=True)
+    return rows
+
+
+def write_markdown(path: Path, res: dict) -> None:
+    L = [f"# hyriso_jax benchmark ({res['meta']['date']}, {res['meta']['machine']})", ""]
+    L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within this one run.", ""]
+    if "model" in res:
+        L += ["## Model (paper 2R2S robot)", "", "| function | compile [s] | one jitted call [µs] | vmapped ×1024 [µs/state] |", "|---|---|---|---|"]
+        L += [f"| {r['function']} | {r['compile_s']:.2f} | {r['one_call_us']:.1f} | {r['vmap1024_per_state_us']:.3f} |" for r in res["model"]]
+        L.append("")
+    if "solvers" in res:
+        L += ["## Solvers on the closed loop (circle)", "", "| controller | solver | rtol | steps | rejected | wall [s] | max tip deviation from reference [m] |", "|---|---|---|---|---|---|---|"]
+        L += [f"| {r['controller']} | {r['solver']} | {r['rtol']:g} | {r['steps']} | {r['rejected']} | {r['wall_s']:.2f} | {r['max_tip_deviation_m']:.1e} |" for r in res["solvers"]]
+        L.append("")
+    if "batch" in res:
+        for kind, b in res["batch"].items():
+            L += [f"## Batch: circle, {kind} ({b['solver']}, rtol {b['rtol']:g}, atol {b['atol']:g}, {b['horizon_s']:g} s)", "",
+                  f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
+                  f"(tip agreement with the JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
+                  "| B | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile+first [s] |", "|---|---|---|---|---|---|---|---|"]
+            L += [f"| {r['B']} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
+                  f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
+            L.append("")
+    if "compile_cache" in res:
+        c = res["compile_cache"]
+        L += ["## Compilation cache", "", f"First result in a new process: cold {c['cold_s']:.1f} s, warm (persistent cache) {c['warm_s']:.1f} s.", ""]
+    path.write_text("\n".join(L))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="benchmarks", help="folder for benchmark.json and benchmark.md")
+    p.add_argument("--sections", default="model,solvers,batch,compile_cache")
+    p.add_argument("--quick", action="store_true", help="tiny sizes and horizons (CI smoke)")
+    p.add_argument("--batch-sizes", default="1,16,64,256,1024")
+    p.add_argument("--horizon", type=float, default=24.0)
+    p.add_argument("--controllers", default="adaptive,robust")
+    p.add_argument("--loop-samples", type=int, default=4)
+    p.add_argument("--scipy-samples", type=int, default=2)
+    args = p.parse_args(argv)
+    sections = args.sections.split(",")
+    horizon = 1.0 if args.quick else args.horizon
+    sizes = [1, 4] if args.quick else [int(x) for x in args.batch_sizes.split(",")]
+    res = {"meta": {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+                    "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def save():
+        (out / "benchmark.json").write_text(json.dumps(res, indent=2))
+        write_markdown(out / "benchmark.md", res)
+
+    if "model" in sections:
+        print("model:", flush=True)
+        res["model"] = bench_model(args.quick)
+        save()
+    if "solvers" in sections:
+        print("solvers:", flush=True)
+        res["solvers"] = bench_solvers(args.quick, min(horizon, 24.0))
+        save()
+    if "batch" in sections:
+        print("batch:", flush=True)
+        res["batch"] = bench_batch(args.quick, sizes, horizon, args.controllers.split(","),
+                                   1 if args.quick else args.loop_samples, 1 if args.quick else args.scipy_samples)
+        save()
+    if "compile_cache" in sections:
+        print("compile cache:", flush=True)
+        res["compile_cache"] = bench_compile_cache(horizon)
+        save()
+    print(f"wrote {out / 'benchmark.json'} and {out / 'benchmark.md'}")
+
+
+if __name__ == "__main__":
+    main()
