@@ -49,7 +49,8 @@ def _batch(indices, seed, nominal, controllers, model, config):
 def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
     if n_devices == 1:
         return _batch(indices, seed, nominal, controllers, model, config)
-    mesh = jax.make_mesh((n_devices,), ("samples",), devices=jax.devices()[:n_devices])
+    mesh = jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
+                         devices=jax.devices()[:n_devices])
     arrays, static = eqx.partition((nominal, controllers, model), eqx.is_array)
 
     def per_device(idx, seed_, arrays_):
@@ -78,6 +79,8 @@ def batch_metrics(
     values (seed, indices, gains, nominal parameters) never retraces; changing B does.
     """
     n_devices = n_devices or len(jax.devices())
+    if not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seed: must be in [0, 2**32), got {seed}")
     idx = np.asarray(indices, dtype=np.int32).reshape(-1)
     B = idx.shape[0]
     pad = (-B) % n_devices

@@ -20,6 +20,15 @@ def _setup_jax(cache: bool = True):
     jax.config.update("jax_enable_x64", True)
     where = os.environ.get("HYRISO_CACHE_DIR", str(Path.home() / ".cache" / "hyriso_jax"))
     if cache and where.lower() not in ("off", "0", "none", ""):
+        # diffrax validates the traced save grid with equinox run-time checks, which are host
+        # callbacks unless EQX_ON_ERROR=nan, and a program with host callbacks is never written
+        # to the persistent cache.  The checks cannot fail here (the grid is built increasing),
+        # so the CLI uses equinox's documented "nan" mode unless the user chose a mode.
+        if "EQX_ON_ERROR" not in os.environ:
+            import equinox._errors as _eqx_errors
+
+            if getattr(_eqx_errors, "EQX_ON_ERROR", None) == "raise":
+                _eqx_errors.EQX_ON_ERROR = "nan"
         jax.config.update("jax_compilation_cache_dir", where)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
@@ -76,7 +85,7 @@ def _cmd_sweep(args) -> int:
         print(f"\ninterrupted: finished chunks are kept in {args.out}; run the same command again to resume", file=sys.stderr)
         return 130
     for c, e in summary["controllers"].items():
-        s = e["metrics"]["rms_error"]
+        s = e["metrics"].get("rms_error", {"p50": float("nan"), "p95": float("nan")})
         print(f"{c}: failure rate {e['failure_rate']:.3g}, RMS error p50 {s['p50']:.4g} m, p95 {s['p95']:.4g} m")
     print(f"wrote {args.out}/summary.json and report.md ({summary['n_samples']} samples, {summary['wall_s']:.1f} s)")
     return 0

@@ -157,12 +157,14 @@ def read_run_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     data = read_toml(path)
     seen = {path.resolve()}
+    current = path  # each base is relative to the file that names it
     while "base" in data:
-        base_path = (path.parent / data.pop("base")).resolve()
+        base_path = (current.parent / data.pop("base")).resolve()
         if base_path in seen:
-            raise ConfigError(f"{path}: base: circular reference to {base_path}")
+            raise ConfigError(f"{current}: base: circular reference to {base_path}")
         seen.add(base_path)
         data = _deep_merge(read_toml(base_path), data)
+        current = base_path
     return data
 
 
@@ -366,6 +368,8 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
         soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
         limits = JointLimits(qmin, qmax, weight=weight, softening=soft)
+        if not isinstance(d.get("subtask", False), bool):
+            raise ConfigError(f"{w}.subtask: expected true or false")
         if d.get("subtask", False):
             subtasks.append(limits)
 
@@ -428,6 +432,13 @@ def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: expected a table")
     _check_keys(where, d, _UNC_KEYS)
+    for key in ("params", "q0", "disturbance", "obstacles"):
+        if key in d and not isinstance(d[key], dict):
+            raise ConfigError(f"{where}.{key}: expected a table")
+    if "params" in d:
+        for name, spec in d["params"].items():
+            if not isinstance(spec, dict):
+                raise ConfigError(f"{where}.params.{name}: expected a table like {{ dist = \"uniform_rel\", rel = 0.2 }}")
     kw: dict[str, Any] = {}
     if "q0" in d:
         _check_keys(f"{where}.q0", d["q0"], {"halfwidth"}, {"halfwidth"})
@@ -441,9 +452,11 @@ def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty
     if "obstacles" in d:
         _check_keys(f"{where}.obstacles", d["obstacles"], {"halfwidth"}, {"halfwidth"})
         kw["obstacle_halfwidth"] = _number(f"{where}.obstacles.halfwidth", d["obstacles"]["halfwidth"])
+    if "q0_halfwidth" in kw and _np.ndim(kw["q0_halfwidth"]) == 1 and len(kw["q0_halfwidth"]) != robot.n_vars:
+        raise ConfigError(f"{where}.q0.halfwidth: expected a number or {robot.n_vars} numbers")
     try:
         return make_uncertainty(robot, params=d.get("params", {}), default=d.get("default"), **kw)
-    except UncertaintyError as exc:
+    except (UncertaintyError, ValueError, TypeError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
 
 
@@ -463,5 +476,7 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
     samples = _int(f"{src}: samples", samples if samples is not None else data.get("samples", 1000), 1)
     chunk = _int(f"{src}: chunk", chunk if chunk is not None else data.get("chunk", 64), 1)
     seed = _int(f"{src}: seed", seed if seed is not None else data.get("seed", 0), 0)
+    if seed >= 2**32:
+        raise ConfigError(f"{src}: seed: must be below 2**32, got {seed}")
     raw = dict(data, samples=samples, chunk=chunk, seed=seed, run=str(run.source))
     return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw)

@@ -31,7 +31,8 @@ SCALAR_METRICS = (
 def _trapz(y, t, w):
     """∫ y dt over the points where w (0/1) holds."""
     yw = jnp.where(w > 0, y, 0.0)
-    seg = 0.5 * (yw[1:] + yw[:-1]) * jnp.diff(t) * (w[1:] * w[:-1])
+    both = (w[1:] * w[:-1]) > 0
+    seg = jnp.where(both, 0.5 * (yw[1:] + yw[:-1]) * jnp.diff(t), 0.0)
     return jnp.sum(seg)
 
 
@@ -52,8 +53,9 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0) ->
     last = jnp.argmax(jnp.where(traj.valid, t, -jnp.inf))
     out = {
         "rms_error": jnp.sqrt(_trapz(en2, t, w) / duration),
-        "rms_error_after_4s": jnp.sqrt(_trapz(en2, t, late) / late_duration),
-        "max_error_after_4s": jnp.max(jnp.where(late > 0, en, 0.0)),
+        # undefined (NaN) for a run that ends before the transient window does
+        "rms_error_after_4s": jnp.where(jnp.any(late > 0), jnp.sqrt(_trapz(en2, t, late) / late_duration), jnp.nan),
+        "max_error_after_4s": jnp.where(jnp.any(late > 0), jnp.max(jnp.where(late > 0, en, 0.0)), jnp.nan),
         "final_error": en[last],
         "effort": _trapz(jnp.sum(jnp.where(traj.valid[:, None], traj.p, 0.0) ** 2, -1), t, w),
         "peak_abs_p": jnp.max(jnp.where(traj.valid[:, None], jnp.abs(traj.p), 0.0), axis=0),

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .batch import batch_metrics
-from .config import ConfigError, SweepConfig, read_run_toml
+from .config import SweepConfig
 from .metrics import status_name
 from .runner import atomic_write_bytes, atomic_write_text, to_jsonable
 
@@ -32,9 +32,24 @@ class SweepError(RuntimeError):
 
 
 def fingerprint(cfg: SweepConfig) -> str:
-    """A hash of everything that decides the results (sweep table, resolved run config, N, B, seed)."""
-    payload = {"sweep": cfg.raw, "run": read_run_toml(cfg.run.source), "version": MANIFEST_VERSION}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
+    """A hash of everything that decides the results: the nominal scenario, the controllers and
+    the uncertainty model as built (every numeric leaf and the static structure, so an edited
+    robot file or a change made in Python counts too), the solver settings, N, B and the seed."""
+    import equinox as eqx
+    import jax
+
+    obj = (cfg.run.scenario, cfg.controllers, cfg.model)
+    arrays, static = eqx.partition(obj, eqx.is_array)
+    h = hashlib.sha256()
+    h.update(str(jax.tree.structure(arrays)).encode())
+    h.update(repr(jax.tree.leaves(static)).encode())
+    h.update(repr(static).encode())
+    for leaf in jax.tree.leaves(arrays):
+        a = np.asarray(leaf)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(a.tobytes())
+    h.update(repr((cfg.run.solver, cfg.samples, cfg.chunk, cfg.seed, MANIFEST_VERSION)).encode())
+    return h.hexdigest()
 
 
 def _chunk_path(out: Path, start: int, stop: int) -> Path:
@@ -242,8 +257,9 @@ def write_report(out: Path, summary: dict) -> None:
     lines = [f"# Sweep {summary['name']}", "", f"{summary['n_samples']} samples, {summary['n_failed']} failed in at least one controller,"
              f" {summary.get('wall_s', float('nan')):.1f} s of compute.", "",
              "| controller | failure rate | collision rate | bound (11) violated | RMS error p5 | p50 | p95 | max |", "|---|---|---|---|---|---|---|---|"]
+    nan_stats = {k: float("nan") for k in ("p5", "p50", "p95", "max")}
     for c, e in summary["controllers"].items():
-        s = e["metrics"]["rms_error"]
+        s = e["metrics"].get("rms_error", nan_stats)  # absent when every sample failed
         lines.append(f"| {c} | {e['failure_rate']:.3g} | {e['collision_rate']:.3g} | {e['bound_violation_rate']:.3g} | "
                      f"{s['p5']:.4g} | {s['p50']:.4g} | {s['p95']:.4g} | {s['max']:.4g} |")
     lines += ["", "## Paired comparisons (same samples)", "", "| comparison | n | fraction A better | median A − B |", "|---|---|---|---|"]

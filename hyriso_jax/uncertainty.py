@@ -124,12 +124,12 @@ def make_uncertainty(
     names = robot.parameter_names()
     unknown = sorted(set(params) - set(names))
     if unknown:
-        raise UncertaintyError(f"uncertainty: unknown parameter(s) {unknown}; allowed: {list(names)}")
+        raise UncertaintyError(f"params: unknown parameter(s) {unknown}; allowed: {list(names)}")
     n_len = robot.structure.n_links
     codes, a, b = [], [], []
     for k, name in enumerate(names):
         spec = params.get(name, default if (default is not None and k >= n_len) else {"dist": "fixed"})
-        c, x, y = _check_dist(f"uncertainty.{name}" if name in params else "uncertainty.default", spec)
+        c, x, y = _check_dist(f"params.{name}" if name in params else "default", spec)
         codes.append(c)
         a.append(x)
         b.append(y)
@@ -137,7 +137,7 @@ def make_uncertainty(
     for field, val in (("q0.halfwidth", q0h), ("disturbance.magnitude_rel", force_rel), ("disturbance.angle", force_angle),
                        ("disturbance.onset", onset_halfwidth), ("obstacles.halfwidth", obstacle_halfwidth)):
         if np.any(np.asarray(val, dtype=float) < 0):
-            raise UncertaintyError(f"uncertainty.{field}: must be >= 0, got {np.asarray(val).tolist()}")
+            raise UncertaintyError(f"{field}: must be >= 0, got {np.asarray(val).tolist()}")
     f = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731
     return UncertaintyModel(tuple(names), tuple(codes), f(a), f(b), f(q0h), f(force_rel), f(force_angle),
                             f(onset_halfwidth), f(obstacle_halfwidth))
