@@ -19,7 +19,6 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float, Int
 
 from .controllers import Controller, adaptation_rate, damped_pinv, reference_signals, theta_estimate
@@ -200,32 +199,24 @@ def _events(config: SolverConfig):
     return diffrax.Event({"singular": singular, "runaway": runaway})
 
 
-def _scaled_vector_field(u, y, sc: Scenario) -> dict:
-    """The closed loop in normalised time u = t / t1 ∈ [0, 1]: dy/du = t1 · f(u t1, y)."""
-    return jax.tree.map(lambda d: sc.t1 * d, vector_field(u * sc.t1, y, sc))
-
-
 def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
-    """diffeqsolve in normalised time u = t/t1, so that the horizon t1 can be a traced leaf
-    while the integration interval and the save grid stay compile-time constants (diffrax
-    otherwise adds run-time checks of a traced save grid, i.e. host callbacks, which keep the
-    compiled program out of JAX's persistent compilation cache)."""
     y0 = _state0(sc)
     dtype = sc.q0.dtype
-    us = jnp.asarray(np.linspace(0.0, 1.0, config.n_save), dtype)
+    t0 = jnp.zeros((), dtype)
+    ts = jnp.linspace(t0, sc.t1, config.n_save)
     pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
     jumps = _jump_times(sc)
-    stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps / sc.t1)
+    stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
     events = _events(config)
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(_scaled_vector_field),
+        diffrax.ODETerm(vector_field),
         _solver(config),
-        0.0,
-        1.0,
-        None if config.dt0 is None else config.dt0 / sc.t1,
+        t0,
+        sc.t1,
+        config.dt0,
         y0,
         args=sc,
-        saveat=diffrax.SaveAt(ts=us),
+        saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=stepsize,
         max_steps=config.max_steps,
         throw=False,

@@ -187,8 +187,9 @@ def aggregate(out: str | Path, cfg: SweepConfig) -> dict[str, Any]:
     summary["n_failed"] = int(n_failed_any.sum())
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            both = ok[a] & ok[b]
             for m in ("rms_error", "rms_error_after_4s"):
+                # the samples both controllers solved and where the metric is defined for both
+                both = ok[a] & ok[b] & np.isfinite(r[f"{a}/{m}"]) & np.isfinite(r[f"{b}/{m}"])
                 xa, xb = r[f"{a}/{m}"][both], r[f"{b}/{m}"][both]
                 summary["paired"][f"{a} vs {b}: {m}"] = {
                     "n": int(both.sum()),
