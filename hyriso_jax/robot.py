@@ -319,8 +319,8 @@ def make_robot(
     for key, val in shared.items():
         # shared parameters: masses must be > 0 where used as link masses; checked on use below
         _check_number(f"shared.{key}", val, positive=False)
-    if len(gravity) != 2:
-        raise RobotError(f"gravity: expected 2 numbers [gx, gy], got {list(gravity)!r}")
+    if isinstance(gravity, (str, bytes)) or not hasattr(gravity, "__len__") or len(gravity) != 2:
+        raise RobotError(f"gravity: expected 2 numbers [gx, gy], got {gravity!r}")
     grav = [_check_finite(f"gravity[{i}]", g) for i, g in enumerate(gravity)]
 
     names: list[str] = []
@@ -390,7 +390,9 @@ def make_robot(
         if ln.motor_mass is not None:
             if ln.joint != "revolute":
                 raise RobotError(f"{f}.motor_mass: motors sit at revolute joints; this joint is fixed")
-            if i == 0:  # the base motor does not move: it is ignored
+            if i == 0:  # the base motor does not move: it is ignored (but must still be valid)
+                if not isinstance(ln.motor_mass, str):
+                    _check_number(f"{f}.motor_mass", ln.motor_mass, positive=False)
                 motor_idx.append(-1)
             else:
                 motor_idx.append(add(f"{f}.motor_mass", f"mm{i + 1}", ln.motor_mass, positive=False))

@@ -24,7 +24,7 @@ is accurate to machine precision at and near theta = 0.
 Public numpy functions (float inputs; parameters as keyword args, paper values as defaults):
     tip, tip_jacobian, mass_matrix, coriolis, gravity_vector, kinetic_energy,
     potential_energy, regressor, theta2
-plus the helpers tau0 (direct A^-1(...) evaluation), S_num (S and its derivatives) and
+plus the helpers tau0 (A^-1(...) from the numeric matrices), symbolic(), S_num (S and its derivatives) and
 PAPER_PARAMS.
 """
 
@@ -49,6 +49,7 @@ __all__ = [
     "regressor",
     "theta2",
     "tau0",
+    "symbolic",
     "damping_matrix",
     "stiffness_matrix",
 ]
@@ -211,41 +212,54 @@ def _derive():
     gvec = sp.Matrix([gx, gy])
 
     # ---- kinematics ------------------------------------------------------------------
+    # Every point is kept as a list of segments [(r_i, psi_i)] meaning x = sum_i r_i dir(psi_i),
+    # dir(psi) = [sin psi, cos psi].  This gives a compact (but exact) kinetic energy below.
     phi1 = q1
-    x_c1 = (L1 / 2) * _dir(phi1)                     # centroid link 1
-    p1 = L1 * _dir(phi1)                             # joint 1-2 (motor)
+    seg_c1 = [(L1 / 2, phi1)]                        # centroid link 1
+    seg_p1 = [(L1, phi1)]                            # joint 1-2 (motor)
     phi2 = q1 + q2
-    x_c2 = p1 + (L2 / 2) * _dir(phi2)                # centroid link 2
-    p2 = p1 + L2 * _dir(phi2)
-    # soft link 3 (fixed joint): base orientation phi2, bending t3
+    seg_c2 = seg_p1 + [(L2 / 2, phi2)]               # centroid link 2
+    seg_p2 = seg_p1 + [(L2, phi2)]
+    # soft link 3 (fixed joint): base orientation phi2, bending t3, chord c3 along phi2 + t3/2
     c3 = L3 * _S0(t3)
-    x_c3 = p2 + (c3 / 2) * _dir(phi2 + t3 / 2)       # chord centre
-    p3 = p2 + c3 * _dir(phi2 + t3 / 2)
+    seg_c3 = seg_p2 + [(c3 / 2, phi2 + t3 / 2)]      # chord centre
+    seg_p3 = seg_p2 + [(c3, phi2 + t3 / 2)]
     phi3 = phi2 + t3
     # soft link 4 (fixed joint): base orientation phi3, bending t4
     c4 = L4 * _S0(t4)
-    x_c4 = p3 + (c4 / 2) * _dir(phi3 + t4 / 2)
-    p4 = p3 + c4 * _dir(phi3 + t4 / 2)               # tip / end effector
+    seg_c4 = seg_p3 + [(c4 / 2, phi3 + t4 / 2)]
+    seg_p4 = seg_p3 + [(c4, phi3 + t4 / 2)]          # tip / end effector
 
-    points = [(m1, x_c1), (mm, p1), (m2, x_c2), (m3, x_c3), (m4, x_c4), (mstar, p4)]
+    def cart(segs):
+        return sum((r * _dir(psi) for r, psi in segs), sp.zeros(2, 1))
+
+    points = [(m1, seg_c1), (mm, seg_p1), (m2, seg_c2), (m3, seg_c3), (m4, seg_c4),
+              (mstar, seg_p4)]
     rotations = [(I1, phi1), (I2, phi2)]
 
     # ---- energies --------------------------------------------------------------------
-    T = sp.Integer(0)
-    for mass, x in points:
-        xdot = x.jacobian(q) * qd
-        T += sp.Rational(1, 2) * mass * (xdot.T * xdot)[0, 0]
-    for inertia, phi in rotations:
-        w = (sp.Matrix([phi]).jacobian(q) * qd)[0, 0]
-        T += sp.Rational(1, 2) * inertia * w**2
-    T = sp.expand(T)
-    U = sp.Integer(0)
-    for mass, x in points:
-        U += -mass * (gvec.T * x)[0, 0]
+    def rate(expr):
+        return sum(sp.diff(expr, q[kk]) * qd[kk] for kk in range(N))
+
+    def speed_sq(segs):
+        # xdot = sum_i rdot_i dir(psi_i) + r_i psidot_i dir'(psi_i), dir' = [cos, -sin];
+        # dir(a).dir(b) = dir'(a).dir'(b) = cos(a-b), dir(a).dir'(b) = sin(a-b).
+        terms = []
+        for ri, pi in segs:
+            rdi, wi = rate(ri), rate(pi)
+            for rj, pj in segs:
+                rdj, wj = rate(rj), rate(pj)
+                terms.append((rdi * rdj + ri * rj * wi * wj) * sp.cos(pi - pj)
+                             + 2 * rdi * rj * wj * sp.sin(pi - pj))
+        return sp.Add(*terms)
+
+    T = sp.Add(*[sp.Rational(1, 2) * mass * speed_sq(segs) for mass, segs in points],
+               *[sp.Rational(1, 2) * inertia * rate(phi) ** 2 for inertia, phi in rotations])
+    U = sp.Add(*[-mass * (gvec.T * cart(segs))[0, 0] for mass, segs in points])
+    points = [(mass, cart(segs)) for mass, segs in points]
 
     # ---- dynamics matrices -----------------------------------------------------------
-    M = sp.hessian(T, qd)
-    M = M.applyfunc(sp.expand)
+    M = sp.hessian(T, qd).applyfunc(sp.expand)
     dM = [M.diff(q[kk]) for kk in range(N)]          # dM/dq_k
     C = sp.zeros(N, N)
     for i in range(N):
@@ -259,7 +273,7 @@ def _derive():
     K = sp.diag(0, 0, k, k)
     Ainv = sp.diag(1 / a1, 1 / a1, 1 / a2, 1 / a2)
 
-    h = p4
+    h = points[-1][1]
     Jh = h.jacobian(q)
 
     # ---- regressor -------------------------------------------------------------------
@@ -274,21 +288,28 @@ def _derive():
             mm: a2 * sp.Symbol("mm_over_a2"), m2: a2 * sp.Symbol("m2_over_a2"),
             I2: a2 * sp.Symbol("I2_over_a2"),
             m3: a2 * th[6], m4: a2 * th[8], mstar: a2 * th[10], d: a2 * th[11], k: a2 * th[12]}
-    rows = []
+    th_index = {t: i for i, t in enumerate(th)}
+    others = {sp.Symbol(n) for n in ("d_over_a1", "k_over_a1", "m1_over_a2", "I1_over_a2",
+                                     "mm_over_a2", "m2_over_a2", "I2_over_a2")}
+    Y2 = sp.zeros(N, len(th))
     for j in range(N):
-        expr = tau[j] * Ainv[j, j]
-        expr = sp.expand(expr.xreplace(sub1 if j < 2 else sub2))
-        # row j must involve only the Theta2 parameters of its group (structural zeros)
-        extra = expr.free_symbols & {sp.Symbol(n) for n in
-                                     ("d_over_a1", "k_over_a1", "m1_over_a2", "I1_over_a2",
-                                      "mm_over_a2", "m2_over_a2", "I2_over_a2")}
-        assert not extra, (j, extra)
-        assert not (expr.free_symbols & {a1, a2}), (j, "gain did not cancel")
-        rows.append(expr)
-    tau0_th = sp.Matrix(rows)
-    Y2 = tau0_th.jacobian(sp.Matrix(th))
+        expr = sp.expand((tau[j] * Ainv[j, j]).xreplace(sub1 if j < 2 else sub2))
+        fs = expr.free_symbols
+        # row j must involve only the Theta2 parameters of its group (structural zeros) ...
+        assert not (fs & others), (j, fs & others)
+        # ... and the gains must cancel completely
+        assert not (fs & {a1, a2}), (j, "gain did not cancel")
+        # Jacobian of the (linear) row with respect to Theta2: since the expanded row is a sum of
+        # terms each linear in exactly one Theta2 entry, d/d(theta_i) is the sum of the
+        # coefficients of theta_i (one pass; sympy's generic diff on ~10^3 terms is much slower).
+        coeffs = [[] for _ in th]
+        for term in sp.Add.make_args(expr):
+            coef, dep = term.as_independent(*th, as_Add=False)
+            assert dep in th_index, (j, term)             # linear, no products of parameters
+            coeffs[th_index[dep]].append(coef)
+        for i, cs in enumerate(coeffs):
+            Y2[j, i] = sp.Add(*cs)
     assert not (Y2.free_symbols & set(th)), "regressor not linear in Theta2"
-    Y2 = Y2.applyfunc(sp.expand)
 
     theta2_expr = sp.Matrix([m1 / a1, I1 / a1, mm / a1, m2 / a1, I2 / a1, m3 / a1, m3 / a2,
                              m4 / a1, m4 / a2, mstar / a1, mstar / a2, d / a2, k / a2])
@@ -309,7 +330,6 @@ def _derive():
         potential_energy=lam(qs + P, U),
         regressor=lam(qs + qds + vs + as_ + P, Y2),
         theta2=lam(P, theta2_expr),
-        tau0=lam(qs + qds + vs + as_ + P, Ainv * tau),
     )
     exprs = dict(h=h, J=Jh, M=M, C=C, G=G, T=T, U=U, D=D, K=K, Y2=Y2, theta2=theta2_expr,
                  tau=tau, points=points, rotations=rotations)
@@ -400,9 +420,14 @@ def theta2(**params):
 
 
 def tau0(q, qd, v, a, **params):
-    """A^-1 (M a + C v + D v + K q + G), evaluated directly (not through the regressor)."""
-    f = _derive()[0]["tau0"]
-    return _arr(f(*_vec(q), *_vec(qd), *_vec(v), *_vec(a), *_param_list(**params)), (N,))
+    """A^-1 (M a + C v + D v + K q + G) from the numeric matrices (not through the regressor)."""
+    p = {**PAPER_PARAMS, **params}
+    q, qd, v, a = (np.asarray(x, dtype=float) for x in (q, qd, v, a))
+    gains = np.array([p["a1"], p["a1"], p["a2"], p["a2"]], dtype=float)
+    tau = (mass_matrix(q, **params) @ a + coriolis(q, qd, **params) @ v
+           + damping_matrix(**params) @ v + stiffness_matrix(**params) @ q
+           + gravity_vector(q, **params))
+    return tau / gains
 
 
 def damping_matrix(**params):
@@ -456,6 +481,45 @@ def _all_quantities(q, qd, v, a, **params):
     )
 
 
+def _mp_functions():
+    """The symbolic expressions lambdified for mpmath, with S, S', S'' in closed form (exact
+    limits at 0); used to check the float64 evaluation near theta = 0."""
+    import mpmath
+
+    def mk(order):
+        def f(x):
+            x = mpmath.mpf(x)
+            if x == 0:
+                return [mpmath.mpf(1), mpmath.mpf(0), -mpmath.mpf(1) / 12][order]
+            u = x / 2
+            sn, cs = mpmath.sin(u), mpmath.cos(u)
+            return [sn / u, (u * cs - sn) / (2 * u**2),
+                    ((2 - u**2) * sn - 2 * u * cs) / (4 * u**3)][order]
+        return f
+
+    s = _symbols()
+    e = symbolic()
+    mods = [{"_S0": mk(0), "_S1": mk(1), "_S2": mk(2)}, "mpmath"]
+    P, q, qd, v, a = s["params"], list(s["q"]), list(s["qd"]), list(s["v"]), list(s["a"])
+    lam = lambda args, ex: sp.lambdify(args, ex, modules=mods, cse=True)
+    return dict(h=lam(q + P, e["h"]), J=lam(q + P, e["J"]), M=lam(q + P, e["M"]),
+                C=lam(q + qd + P, e["C"]), G=lam(q + P, e["G"]), T=lam(q + qd + P, e["T"]),
+                U=lam(q + P, e["U"]), Y2=lam(q + qd + v + a + P, e["Y2"]))
+
+
+def _mp_quantities(fns, q, qd, v, a, **params):
+    import mpmath
+
+    mpf = lambda xs: [mpmath.mpf(float(x)) for x in xs]
+    P = mpf(_param_list(**params))
+    q, qd, v, a = mpf(q), mpf(qd), mpf(v), mpf(a)
+    out = dict(h=fns["h"](*q, *P), J=fns["J"](*q, *P), M=fns["M"](*q, *P),
+               C=fns["C"](*q, *qd, *P), G=fns["G"](*q, *P), T=fns["T"](*q, *qd, *P),
+               U=fns["U"](*q, *P), Y2=fns["Y2"](*q, *qd, *v, *a, *P))
+    return {k: np.array(mpmath.matrix(x).tolist() if not np.isscalar(x) and not
+                        isinstance(x, mpmath.mpf) else x, dtype=float) for k, x in out.items()}
+
+
 def _self_check():
     import time
 
@@ -495,17 +559,29 @@ def _self_check():
     Yr = regressor(q, qd, v, a, **prm)
     Minv_tau = tau0(q, qd, v, a, **prm)
     report("Y2 Theta2 - A^-1(Ma+Cv+Dv+Kq+G)", np.max(np.abs(Yr @ theta2(**prm) - Minv_tau)), 1e-12)
-    # tau0 from the numeric matrices
-    Ai = np.diag(1 / np.array([prm["a1"], prm["a1"], prm["a2"], prm["a2"]]))
-    tau_num = Ai @ (mass_matrix(q, **prm) @ a + coriolis(q, qd, **prm) @ v
-                    + damping_matrix(**prm) @ v + stiffness_matrix(**prm) @ q
-                    + gravity_vector(q, **prm))
-    report("tau0 (matrices) - tau0 (symbolic)", np.max(np.abs(tau_num - Minv_tau)), 1e-12)
+    # the gains must not enter the regressor (they are all in Theta2)
+    Y_gain = regressor(q, qd, v, a, **{**prm, "a1": 3.3, "a2": 0.01})
+    report("Y2 independent of a1, a2", np.max(np.abs(Y_gain - Yr)), 0.0)
     # Mdot - 2C skew-symmetric (Mdot by central difference along qd)
     eps = 1e-6
     Mdot = (mass_matrix(q + eps * qd, **prm) - mass_matrix(q - eps * qd, **prm)) / (2 * eps)
     W = Mdot - 2 * coriolis(q, qd, **prm)
     report("Mdot - 2C + (Mdot - 2C)^T  (FD)", np.max(np.abs(W + W.T)), 1e-7)
+    # M (Hessian of the compact T) against sum m_b J_b^T J_b + I_b j_b^T j_b from the Cartesian
+    # body positions (a different route to the same matrix)
+    sym, ex = _symbols(), symbolic()
+    Pn = _param_list(**prm)
+    subs_p = dict(zip(sym["params"], Pn))
+    M_cart = np.zeros((N, N))
+    for mass, x in ex["points"]:
+        Jb = sp.lambdify(list(sym["q"]), x.jacobian(sym["q"]).xreplace(subs_p), modules=_MODULES)
+        Jb = np.asarray(Jb(*q), dtype=float).reshape(2, N)
+        M_cart += float(mass.xreplace(subs_p)) * Jb.T @ Jb
+    for inertia, phi in ex["rotations"]:
+        jb = np.array([float(sp.diff(phi, qi)) for qi in sym["q"]])
+        M_cart += float(inertia.xreplace(subs_p)) * np.outer(jb, jb)
+    report("M - sum m J_b^T J_b (Cartesian bodies)", np.max(np.abs(M_cart - mass_matrix(q, **prm))),
+           1e-13)
     report("T - 1/2 qd^T M qd",
            abs(kinetic_energy(q, qd, **prm) - 0.5 * qd @ mass_matrix(q, **prm) @ qd), 1e-12)
     Gfd = np.array([(potential_energy(q + eps * e, **prm) - potential_energy(q - eps * e, **prm))
@@ -531,12 +607,13 @@ def _self_check():
     for order in range(4):
         report(f"S^({order}) over {{0, 1e-12, ..., 1, ..., 10}}", worst[order], 1e-14)
 
-    print("soft links straight (theta3 = theta4 = 0 exactly) vs theta = 1e-7:")
+    print("soft links straight (theta3 = theta4 = 0 exactly) vs theta = 1e-7 (gravity on):")
+    gprm = dict(g=(0.4, -9.81))
     for q12 in [(-np.pi / 16, -np.pi / 6), (0.7, -1.1)]:
         q_zero = np.array([q12[0], q12[1], 0.0, 0.0])
         q_near = np.array([q12[0], q12[1], 1e-7, -1e-7])
-        Z = _all_quantities(q_zero, _REF_QD, _REF_V, _REF_A)
-        Nr = _all_quantities(q_near, _REF_QD, _REF_V, _REF_A)
+        Z = _all_quantities(q_zero, _REF_QD, _REF_V, _REF_A, **gprm)
+        Nr = _all_quantities(q_near, _REF_QD, _REF_V, _REF_A, **gprm)
         finite = all(np.all(np.isfinite(x)) for x in list(Z.values()) + list(Nr.values()))
         ok &= finite
         print(f"  q1,q2 = {q12[0]:+.4f},{q12[1]:+.4f}: all finite = {finite}")
@@ -547,6 +624,18 @@ def _self_check():
         h_rigid = (np.array([np.sin(p[0]), np.cos(p[0])])
                    + 3.0 * np.array([np.sin(p[1]), np.cos(p[1])]))
         report("  h(theta=0) - straight-chain tip", np.max(np.abs(Z["h"] - h_rigid)), 1e-14)
+
+    print("float64 vs 40-digit mpmath evaluation of the same expressions (gravity on):")
+    mpmath.mp.dps = 40
+    mp_funcs = _mp_functions()
+    for th34 in [(0.0, 0.0), (1e-7, -1e-7), (1e-4, 3e-4), (-1e-3, 1e-3), (0.999999, -1.000001),
+                 (np.pi / 5, np.pi / 3), (2.5, -4.0)]:
+        q = np.array([0.4, -0.9, th34[0], th34[1]])
+        ref = _mp_quantities(mp_funcs, q, _REF_QD, _REF_V, _REF_A, **gprm)
+        got = _all_quantities(q, _REF_QD, _REF_V, _REF_A, **gprm)
+        diff = max(np.max(np.abs(got[key] - ref[key].reshape(got[key].shape))) for key in ref)
+        report(f"  h,J,M,C,G,T,U,Y2 at theta=({th34[0]:.3g},{th34[1]:.3g})", diff, 1e-13)
+
     # continuity across the series/closed-form switch at |theta| = 1
     qa = np.array([0.3, -0.4, 1.0 - 1e-12, -1.0 + 1e-12])
     qb = np.array([0.3, -0.4, 1.0 + 1e-12, -1.0 - 1e-12])
