@@ -10,6 +10,9 @@ Sections:
            and warm (persistent compilation cache, in a new process).
   solvers — explicit vs implicit/Rosenbrock solvers on the stiff robust loop: steps, wall time
            and max tip deviation from a tight-tolerance reference solve.
+  tuning — one gradient step of the tuning objective (configs/tuning/circle_adaptive.toml) against
+           one forward evaluation of the same batch, and the peak memory (RSS) of each, each in
+           a fresh process; for several adjoint checkpoint budgets.
 
 Usage:
   python experiments/benchmark.py --out benchmarks            # model + solvers + batch (long)
@@ -106,7 +109,7 @@ def _flat_rhs(rc):
     """The closed loop as a NumPy-callable (t, y) -> dy for SciPy, jitted, plus its Jacobian."""
     from jax.flatten_util import ravel_pytree
 
-    from hyriso_jax.simulate import _state0, vector_field
+    from hyriso_jax.simulation import _state0, vector_field
 
     sc = rc.scenario
     y0, unravel = ravel_pytree(_state0(sc))
@@ -188,7 +191,7 @@ def bench_batch(quick: bool, batch_sizes: list[int], horizon: float, kinds: list
 
 
 def hj_simulate(rc):
-    from hyriso_jax.simulate import simulate
+    from hyriso_jax.simulation import simulate
 
     return jax.block_until_ready(simulate(rc.scenario, rc.solver))
 
@@ -216,7 +219,7 @@ def bench_compile_cache(horizon: float) -> dict:
 
 
 def bench_solvers(quick: bool, horizon: float) -> list[dict]:
-    from hyriso_jax.simulate import simulate
+    from hyriso_jax.simulation import simulate
 
     rows = []
     for kind in ("adaptive", "robust"):
@@ -234,6 +237,54 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
             rows.append({"controller": kind, "solver": solver, "rtol": rtol, "atol": atol, "steps": int(tr.n_steps),
                          "rejected": int(tr.n_rejected), "wall_s": wall, "max_tip_deviation_m": dev, "status": int(tr.status)})
             print(f"  {kind:8s} {solver:8s} rtol {rtol:g}: {int(tr.n_steps):6d} steps {wall:7.2f}s  tip dev {dev:.2e}", flush=True)
+    return rows
+
+
+_TUNING_CHILD = r"""
+import json, resource, sys, time, dataclasses
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np, equinox as eqx, jax.numpy as jnp
+from hyriso_jax import tune as T
+from hyriso_jax.config import load_tune
+mode, B, horizon, ck, path = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5]
+cfg = load_tune(path)
+p = eqx.tree_at(lambda q: q.nominal.t1, cfg.problem, jnp.asarray(horizon))
+p = dataclasses.replace(p, solver=dataclasses.replace(p.solver, checkpoints=None if ck == "none" else int(ck)))
+z = T.initial_z(p.specs, p.nominal)
+idx = np.arange(B)
+f = (lambda: T.batch_loss(z, p, idx)) if mode == "forward" else (lambda: T.loss_and_grad(z, p, idx))
+t0 = time.perf_counter(); out = jax.block_until_ready(f()); first = time.perf_counter() - t0
+times = []
+for _ in range(2):
+    t0 = time.perf_counter(); out = jax.block_until_ready(f()); times.append(time.perf_counter() - t0)
+loss = out[0] if mode == "forward" else out[0][0]
+per = out[1][1] if mode == "forward" else out[0][1][1]
+print(json.dumps({"mode": mode, "compile_plus_first_s": first, "wall_s": min(times), "loss": float(loss),
+                  "mean_steps": float(np.mean(per["n_steps"])), "max_steps": int(np.max(per["n_steps"])),
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def bench_tuning(B: int, horizon: float, checkpoints: list[str]) -> list[dict]:
+    """Forward evaluation vs gradient of the tuning objective, each in a new process (peak RSS)."""
+    path = str(ROOT / "configs" / "tuning" / "circle_adaptive.toml")
+    rows = []
+    fwd = None
+    for mode, ck in [("forward", "none")] + [("gradient", c) for c in checkpoints]:
+        res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(horizon), ck, path],
+                             capture_output=True, text=True, check=True)
+        row = json.loads(res.stdout.strip().splitlines()[-1])
+        row.update(B=B, horizon_s=horizon, checkpoints=ck)
+        if mode == "forward":
+            fwd = row
+        else:
+            row["ratio_to_forward"] = row["wall_s"] / fwd["wall_s"]
+            row["loss_matches_forward"] = abs(row["loss"] - fwd["loss"]) <= 1e-12 * abs(fwd["loss"])
+        rows.append(row)
+        print(f"  {mode:8s} checkpoints {ck:>6s}: {row['wall_s']:.2f}s (first {row['compile_plus_first_s']:.1f}s), "
+              f"peak RSS {row['peak_rss_mb']:.0f} MB" + (f", {row['ratio_to_forward']:.2f}x forward" if mode != "forward" else ""),
+              flush=True)
     return rows
 
 
@@ -257,6 +308,16 @@ def write_markdown(path: Path, res: dict) -> None:
             L += [f"| {r['B']} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
                   f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
             L.append("")
+    if "tuning" in res:
+        L += ["## Tuning: gradient step vs forward evaluation (configs/tuning/circle_adaptive.toml)", "",
+              "Each row in a new process; peak RSS of that process. Gradient: reverse mode through diffeqsolve "
+              "(RecursiveCheckpointAdjoint; `none` = diffrax's default O(log max_steps) checkpoints).", "",
+              "| mode | B | horizon [s] | checkpoints | wall [s] | × forward | compile+first [s] | mean/max steps | peak RSS [MB] |",
+              "|---|---|---|---|---|---|---|---|---|"]
+        L += [f"| {r['mode']} | {r['B']} | {r['horizon_s']:g} | {r['checkpoints']} | {r['wall_s']:.2f} | "
+              f"{r.get('ratio_to_forward', 1.0):.2f} | {r['compile_plus_first_s']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | "
+              f"{r['peak_rss_mb']:.0f} |" for r in res["tuning"]]
+        L.append("")
     if "compile_cache" in res:
         c = res["compile_cache"]
         L += ["## Compilation cache", "", f"First result in a new process: cold {c['cold_s']:.1f} s, warm (persistent cache) {c['warm_s']:.1f} s.", ""]
@@ -266,13 +327,14 @@ def write_markdown(path: Path, res: dict) -> None:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="benchmarks", help="folder for benchmark.json and benchmark.md")
-    p.add_argument("--sections", default="model,solvers,batch,compile_cache")
+    p.add_argument("--sections", default="model,solvers,batch,tuning,compile_cache")
     p.add_argument("--quick", action="store_true", help="tiny sizes and horizons (CI smoke)")
     p.add_argument("--batch-sizes", default="1,16,64,256,1024")
     p.add_argument("--horizon", type=float, default=24.0)
     p.add_argument("--controllers", default="adaptive,robust")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
+    p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
     horizon = 1.0 if args.quick else args.horizon
@@ -298,6 +360,11 @@ def main(argv=None):
         print("batch:", flush=True)
         res["batch"] = bench_batch(args.quick, sizes, horizon, args.controllers.split(","),
                                    1 if args.quick else args.loop_samples, 1 if args.quick else args.scipy_samples)
+        save()
+    if "tuning" in sections:
+        print("tuning:", flush=True)
+        res["tuning"] = bench_tuning(4 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),
+                                     ["none", "4096"] if not args.quick else ["none"])
         save()
     if "compile_cache" in sections:
         print("compile cache:", flush=True)

@@ -40,6 +40,17 @@ from .dynamics import (
     potential_energy,
     stiffness_matrix,
 )
-from .regressor import parameter_forces, regressor, theta, theta_names
+from .parameters import parameter_forces, regressor, theta, theta_names
+from .references import Circle, Reference, SetPoint, Waypoints, paper_circle, paper_lines
+from .subtasks import JointLimits, ObstacleAvoidance, Subtask
+from .disturbances import ForceFunction, StepForce, TipForce
+from .controllers import KINDS, Controller, make_controller, paper_controller
+from .simulation import SOLVERS, STATUS, Scenario, SolverConfig, Trajectory, simulate
+from .metrics import run_metrics
+from .uncertainty import UncertaintyModel, make_uncertainty, sample_key
+from .batch import batch_metrics
+from .sweep import run_sweep
+from .tune import GainSpec, Objective, OptimizerConfig, loss_and_grad, make_objective, make_problem, run_tuning
+from .config import ConfigError, load_robot, load_run, load_sweep, load_tune
 
 __version__ = "0.1.0"

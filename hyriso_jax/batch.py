@@ -21,8 +21,8 @@ from jaxtyping import Array, Int
 
 from .controllers import Controller
 from .metrics import run_metrics
-from .regressor import theta
-from .simulate import Scenario, SolverConfig, _solve, _trajectory
+from .parameters import theta
+from .simulation import Scenario, SolverConfig, _solve, _trajectory
 from .uncertainty import UncertaintyModel, sample_key
 
 
@@ -41,24 +41,46 @@ def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Contro
     return out
 
 
-def _batch(indices, seed, nominal, controllers, model, config):
-    return jax.vmap(lambda i: _one_sample(i, seed, nominal, controllers, model, config))(indices)
+def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int):
+    """``jax.vmap(lambda i: fn(i, operands))(indices)``, with the indices split over the first
+    ``n_devices`` local devices by ``jax.shard_map`` (each device runs its own vmapped solve;
+    ``operands`` are replicated).  B must be a multiple of ``n_devices``.  Call it inside ``jit``;
+    it is differentiable (the tuner takes gradients through it)."""
+    per_slice = lambda idx, ops: jax.vmap(lambda i: fn(i, ops))(idx)  # noqa: E731
+    if n_devices == 1:
+        return per_slice(indices, operands)
+    mesh = jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
+                         devices=jax.devices()[:n_devices])
+    arrays, static = eqx.partition(operands, eqx.is_array)
+
+    def per_device(idx, arrays_):
+        return per_slice(idx, eqx.combine(arrays_, static))
+
+    f = jax.shard_map(per_device, mesh=mesh, in_specs=(P("samples"), P()), out_specs=P("samples"), check_vma=False)
+    return f(indices, arrays)
+
+
+def pad_indices(indices, n_devices: int) -> tuple[np.ndarray, int]:
+    """``(indices padded to a multiple of n_devices by repeating the last one, B)``."""
+    idx = np.asarray(indices, dtype=np.int32).reshape(-1)
+    if idx.shape[0] == 0:
+        raise ValueError("indices: need at least one sample")
+    pad = (-idx.shape[0]) % n_devices
+    return (np.concatenate([idx, np.repeat(idx[-1:], pad)]) if pad else idx), idx.shape[0]
+
+
+def check_seed(seed) -> None:
+    if isinstance(seed, bool) or not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seed: must be an integer in [0, 2**32), got {seed}")
 
 
 @eqx.filter_jit
 def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
-    if n_devices == 1:
-        return _batch(indices, seed, nominal, controllers, model, config)
-    mesh = jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
-                         devices=jax.devices()[:n_devices])
-    arrays, static = eqx.partition((nominal, controllers, model), eqx.is_array)
+    def one(i, ops):
+        seed_, nominal_, controllers_, model_ = ops
+        return _one_sample(i, seed_, nominal_, controllers_, model_, config)
 
-    def per_device(idx, seed_, arrays_):
-        nominal_, controllers_, model_ = eqx.combine(arrays_, static)
-        return _batch(idx, seed_, nominal_, controllers_, model_, config)
-
-    f = jax.shard_map(per_device, mesh=mesh, in_specs=(P("samples"), P(), P()), out_specs=P("samples"), check_vma=False)
-    return f(indices, seed, arrays)
+    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices)
 
 
 def batch_metrics(
@@ -79,12 +101,8 @@ def batch_metrics(
     values (seed, indices, gains, nominal parameters) never retraces; changing B does.
     """
     n_devices = n_devices or len(jax.devices())
-    if not 0 <= int(seed) < 2**32:
-        raise ValueError(f"seed: must be in [0, 2**32), got {seed}")
-    idx = np.asarray(indices, dtype=np.int32).reshape(-1)
-    B = idx.shape[0]
-    pad = (-B) % n_devices
-    idx_p = np.concatenate([idx, np.repeat(idx[-1:], pad)]) if pad else idx
+    check_seed(seed)
+    idx_p, B = pad_indices(indices, n_devices)
     out = _batch_sharded(jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config,
                          n_devices)
-    return jax.tree.map(lambda x: x[:B], out) if pad else out
+    return jax.tree.map(lambda x: x[:B], out) if idx_p.shape[0] != B else out

@@ -1,4 +1,5 @@
-"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``, ``sweep``, ``run-sample``.
+"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``, ``sweep``, ``run-sample``,
+``tune``.
 
 Every sub-command validates its inputs before any compute starts (a bad config writes no
 output) and calls the same library functions that the experiments and tests call.
@@ -110,6 +111,32 @@ def _cmd_run_sample(args) -> int:
     return 0
 
 
+def _cmd_tune(args) -> int:
+    from .config import load_tune
+    from .tune import TuneError, run_tuning
+
+    cfg = load_tune(args.config)  # validated before anything is computed or written
+    if args.steps is not None and args.steps < 1:
+        raise SystemExit("hyriso tune: error: --steps must be >= 1")
+    try:
+        summary = run_tuning(cfg, Path(args.out), steps=args.steps, progress=not args.no_progress, evaluate=not args.no_eval)
+    except TuneError as exc:
+        print(f"hyriso: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the last checkpoint is kept in {args.out}; run the same command again to resume", file=sys.stderr)
+        return 130
+    print(f"{cfg.name}: training loss {summary['initial_loss']:.5g} -> {summary['best_loss']:.5g} "
+          f"(best step {summary['best_step']} of {summary['steps']})")
+    for k, v in summary["best_gains"].items():
+        print(f"  {k}: {summary['initial_gains'][k]} -> {v}")
+    ev = summary.get("evaluation")
+    if ev:
+        print(f"held-out ({ev['eval_samples']} samples, seed {ev['eval_seed']}): loss {ev['initial_loss']:.5g} -> {ev['tuned_loss']:.5g}")
+    print(f"wrote {args.out}/best_gains.toml, history.csv, report.md")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hyriso", description="Hybrid rigid-soft robot simulation and control")
     sub = p.add_subparsers(dest="command", required=True)
@@ -141,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--seed", type=int, help="seed (overrides the config)")
     rs.add_argument("--out", default="runs/sample", help="output folder")
     rs.set_defaults(func=_cmd_run_sample)
+    tu = sub.add_parser("tune", help="tune controller gains by gradient descent through the solve (resumable)")
+    tu.add_argument("config", help="a tuning TOML file (e.g. configs/tuning/circle_adaptive.toml)")
+    tu.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
+    tu.add_argument("--steps", type=int, help="number of optimiser steps (overrides the config)")
+    tu.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
+    tu.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tu.set_defaults(func=_cmd_tune)
     return p
 
 

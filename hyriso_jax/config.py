@@ -169,14 +169,14 @@ def read_run_toml(path: str | Path) -> dict[str, Any]:
 
 
 _RUN_KEYS = {"name", "description", "robot", "horizon", "q0", "qd0", "reference", "controller", "disturbance",
-             "obstacles", "joint_limits", "solver"}
+             "obstacles", "joint_limits", "solver", "sweep"}  # [sweep]: used by load_sweep only
 _REF_KEYS = {"circle": {"kind", "center", "radii", "omega", "phase"},
              "waypoints": {"kind", "times", "points"},
              "setpoint": {"kind", "point"},
              "paper_circle": {"kind"}, "paper_lines": {"kind"}}
 _CTRL_KEYS = {"kind", "lam", "ks", "gamma", "rho", "eps", "theta0", "nominal_robot", "feedforward",
               "pinv_threshold", "pinv_max_damping", "adaptation_gains"}
-_SOLVER_KEYS = {"solver", "rtol", "atol", "max_steps", "n_save", "dt0", "sigma_stop", "qd_stop"}
+_SOLVER_KEYS = {"solver", "rtol", "atol", "max_steps", "n_save", "dt0", "sigma_stop", "qd_stop", "checkpoints"}
 
 
 class RunConfig:
@@ -236,7 +236,7 @@ def _reference(where: str, d: dict):
 
 def _controller(where: str, d: dict, robot, base_dir: Path):
     from .controllers import KINDS, paper_controller
-    from .regressor import theta
+    from .parameters import theta
 
     _check_keys(where, d, _CTRL_KEYS, {"kind"})
     kind = d["kind"]
@@ -307,7 +307,7 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
     import jax.numpy as jnp
 
     from .disturbances import ENTRIES, StepForce
-    from .simulate import SOLVERS, Scenario, SolverConfig
+    from .simulation import SOLVERS, Scenario, SolverConfig
     from .subtasks import JointLimits, ObstacleAvoidance
 
     base_dir = base_dir or Path(".")
@@ -465,13 +465,29 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
     path = Path(path)
     data = read_toml(path)
     src = str(path)
-    _check_keys(src, data, _SWEEP_KEYS, {"run", "controllers", "uncertainty"})
-    run = load_run(path.parent / data["run"]) if (path.parent / data["run"]).is_file() else load_run(data["run"])
-    robot = run.scenario.plant
-    if not isinstance(data["controllers"], dict) or not data["controllers"]:
-        raise ConfigError(f"{src}: controllers: expected one or more tables [controllers.NAME]")
-    controllers = {name: _controller(f"{src}: controllers.{name}", tbl, robot, path.parent)
-                   for name, tbl in data["controllers"].items()}
+    if "controller" in data or ("base" in data and "controllers" not in data):
+        # a run config with a [sweep] table (e.g. `hyriso tune`'s best_gains.toml): sweep its controller
+        data_run = read_run_toml(path)
+        if "sweep" not in data_run or not isinstance(data_run["sweep"], dict):
+            raise ConfigError(f"{src}: a run config can be swept only with a [sweep] table "
+                              "(samples, chunk, seed, [sweep.uncertainty]); or write a sweep config")
+        sw = data_run.pop("sweep")
+        _check_keys(f"{src}: sweep", sw, {"samples", "chunk", "seed", "uncertainty", "description"}, {"uncertainty"})
+        run = run_from_dict(data_run, src, path.parent)
+        name = data_run.get("name", path.stem)
+        data = dict(sw, name=name, run=src)
+        # keyed by the controller kind, so that sweeps of two gain files of one structure (say the
+        # tuner's initial and tuned gains) share one compiled program
+        controllers = {run.scenario.controller.kind: run.scenario.controller}
+        robot = run.scenario.plant
+    else:
+        _check_keys(src, data, _SWEEP_KEYS, {"run", "controllers", "uncertainty"})
+        run = load_run(path.parent / data["run"]) if (path.parent / data["run"]).is_file() else load_run(data["run"])
+        robot = run.scenario.plant
+        if not isinstance(data["controllers"], dict) or not data["controllers"]:
+            raise ConfigError(f"{src}: controllers: expected one or more tables [controllers.NAME]")
+        controllers = {name: _controller(f"{src}: controllers.{name}", tbl, robot, path.parent)
+                       for name, tbl in data["controllers"].items()}
     model = uncertainty_from_dict(data["uncertainty"], robot, f"{src}: uncertainty")
     samples = _int(f"{src}: samples", samples if samples is not None else data.get("samples", 1000), 1)
     chunk = _int(f"{src}: chunk", chunk if chunk is not None else data.get("chunk", 64), 1)
@@ -480,3 +496,75 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
         raise ConfigError(f"{src}: seed: must be below 2**32, got {seed}")
     raw = dict(data, samples=samples, chunk=chunk, seed=seed, run=str(run.source))
     return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Tuning configurations (run + tunable gains + objective + optimiser + uncertainty)
+# ---------------------------------------------------------------------------------------------
+
+_TUNE_KEYS = {"name", "description", "run", "horizon", "samples", "seed", "eval_samples", "eval_seed", "gains",
+              "objective", "optimizer", "solver", "uncertainty"}
+_GAIN_KEYS = {"shape", "low", "high"}
+_OBJ_KEYS = {"transient", "w_error", "w_effort", "w_collision", "margin", "w_failure"}
+_OPT_KEYS = {"steps", "learning_rate", "schedule", "warmup", "clip", "patience", "min_delta", "checkpoint_every",
+             "max_bad_steps"}
+_TUNE_SOLVER_KEYS = {"max_steps", "checkpoints"}
+
+
+def load_tune(path: str | Path):
+    """Read and validate a tuning config (``configs/tuning/*.toml``) into a
+    :class:`~hyriso_jax.tune.TuneConfig` (nothing is computed)."""
+    import dataclasses
+
+    from .runner import with_horizon
+    from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
+
+    path = Path(path)
+    data = read_toml(path)
+    src = str(path)
+    _check_keys(src, data, _TUNE_KEYS, {"run", "gains"})
+    run_path = path.parent / data["run"] if (path.parent / data["run"]).is_file() else Path(data["run"])
+    run = load_run(run_path)
+    horizon = None
+    if "horizon" in data:
+        horizon = _number(f"{src}: horizon", data["horizon"])
+        if horizon <= 0:
+            raise ConfigError(f"{src}: horizon: must be > 0, got {horizon}")
+        run = with_horizon(run, horizon)
+    for sec in ("gains", "objective", "optimizer", "solver", "uncertainty"):
+        if sec in data and not isinstance(data[sec], dict):
+            raise ConfigError(f"{src}: [{sec}] must be a table")
+    try:
+        specs = []
+        for name, spec in data["gains"].items():
+            if not isinstance(spec, dict):
+                raise ConfigError(f"{src}: gains.{name}: expected a table like {{ shape = \"scalar\", low = 1.0, high = 50.0 }}")
+            _check_keys(f"{src}: gains.{name}", spec, _GAIN_KEYS)
+            kw = {k: (spec[k] if k == "shape" else _number(f"{src}: gains.{name}.{k}", spec[k])) for k in spec}
+            specs.append(GainSpec(name, **kw))
+        obj = dict(data.get("objective", {}))
+        _check_keys(f"{src}: objective", obj, _OBJ_KEYS)
+        objective = make_objective(**{k: _number(f"{src}: objective.{k}", v) for k, v in obj.items()})
+        opt = dict(data.get("optimizer", {}))
+        _check_keys(f"{src}: optimizer", opt, _OPT_KEYS)
+        optimizer = OptimizerConfig(**opt)
+        sol = dict(data.get("solver", {}))
+        _check_keys(f"{src}: solver", sol, _TUNE_SOLVER_KEYS)
+        solver = dataclasses.replace(run.solver, **sol)
+        unc = data.get("uncertainty", {"default": {"dist": "fixed"}})
+        model = uncertainty_from_dict(unc, run.scenario.plant, f"{src}: uncertainty")
+        samples = _int(f"{src}: samples", data.get("samples", 16), 1)
+        eval_samples = _int(f"{src}: eval_samples", data.get("eval_samples", 64), 1)
+        seed = _int(f"{src}: seed", data.get("seed", 0), 0)
+        eval_seed = _int(f"{src}: eval_seed", data.get("eval_seed", seed + 1), 0)
+        for k, v in (("seed", seed), ("eval_seed", eval_seed)):
+            if v >= 2**32:
+                raise ConfigError(f"{src}: {k}: must be below 2**32, got {v}")
+        problem = make_problem(run.scenario, model, objective, specs, seed, solver)
+    except (TuneError, ValueError, TypeError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{src}: {exc}") from None
+    return TuneConfig(name=data.get("name", path.stem), problem=problem, optimizer=optimizer, samples=samples,
+                      eval_samples=eval_samples, eval_seed=eval_seed, run_path=str(run_path), horizon=horizon,
+                      raw=data, source=src, uncertainty_raw=unc)

@@ -96,7 +96,10 @@ def make_controller(
     if kind not in KINDS:
         raise ValueError(f"controller.kind: unknown {kind!r}; allowed: {list(KINDS)}")
     n, beta = robot.n_vars, robot.structure.n_theta
-    ks = np.broadcast_to(np.asarray(ks, dtype=float), (n,)) if np.ndim(ks) <= 1 else ks
+    ks = np.asarray(ks, dtype=float)
+    if ks.ndim > 1 or (ks.ndim == 1 and ks.shape != (n,)):
+        raise ValueError(f"controller.ks: expected a scalar or {n} numbers (K_s is diagonal), got shape {ks.shape}")
+    ks = np.broadcast_to(ks, (n,))
     theta0 = np.broadcast_to(np.asarray(theta0, dtype=float), (beta,))
     checks = {"lam": np.linalg.eigvalsh(np.asarray(_as_matrix(lam, 2, "lam"))), "ks": np.asarray(ks),
               "gamma": np.linalg.eigvalsh(np.asarray(_as_matrix(gamma, beta, "gamma"))), "eps": np.asarray(eps)}

@@ -1,4 +1,4 @@
-"""Per-run metrics from a :class:`~hyriso_jax.simulate.Trajectory` (pure JAX, vmappable).
+"""Per-run metrics from a :class:`~hyriso_jax.simulation.Trajectory` (pure JAX, vmappable).
 
 Time integrals use the trapezoidal rule on the uniform save grid, over the valid part of the
 run (a run stopped by a terminal event counts up to its end).
@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .simulate import STATUS, Scenario, Trajectory
+from .simulation import STATUS, Scenario, Trajectory
 
 SCALAR_METRICS = (
     "rms_error",
@@ -28,7 +28,7 @@ SCALAR_METRICS = (
 )
 
 
-def _trapz(y, t, w):
+def trapezoid(y, t, w):
     """∫ y dt over the points where w (0/1) holds."""
     yw = jnp.where(w > 0, y, 0.0)
     both = (w[1:] * w[:-1]) > 0
@@ -36,30 +36,34 @@ def _trapz(y, t, w):
     return jnp.sum(seg)
 
 
-def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0) -> dict[str, Array]:
+def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
+                near_singular: float = 1e-3) -> dict[str, Array]:
     """The metrics of one run (see ``SCALAR_METRICS``; also ``peak_abs_p`` per actuator,
     ``min_distance_per_pair`` (points × obstacles) and ``final_theta_hat`` where adaptive).
 
     ``rms_error`` is sqrt of the time mean of ‖e‖² over the whole run; the ``_after_4s`` ones
-    start at ``transient`` seconds.
+    start at ``transient`` seconds.  ``t_near_singular`` is the first saved time at which
+    σ_min(J) < ``near_singular`` (the end of the run if a singular-Jacobian stop came between
+    two save points; inf if neither happened).
     """
     t = traj.t
     w = traj.valid.astype(t.dtype)
     en2 = jnp.sum(jnp.where(traj.valid[:, None], traj.e, 0.0) ** 2, -1)
     en = jnp.sqrt(en2)
-    duration = jnp.maximum(_trapz(jnp.ones_like(t), t, w), 1e-300)
+    duration = jnp.maximum(trapezoid(jnp.ones_like(t), t, w), 1e-300)
     late = w * (t >= transient)
-    late_duration = jnp.maximum(_trapz(jnp.ones_like(t), t, late), 1e-300)
+    late_duration = jnp.maximum(trapezoid(jnp.ones_like(t), t, late), 1e-300)
     last = jnp.argmax(jnp.where(traj.valid, t, -jnp.inf))
     out = {
-        "rms_error": jnp.sqrt(_trapz(en2, t, w) / duration),
+        "rms_error": jnp.sqrt(trapezoid(en2, t, w) / duration),
         # undefined (NaN) for a run that ends before the transient window does
-        "rms_error_after_4s": jnp.where(jnp.any(late > 0), jnp.sqrt(_trapz(en2, t, late) / late_duration), jnp.nan),
+        "rms_error_after_4s": jnp.where(jnp.any(late > 0), jnp.sqrt(trapezoid(en2, t, late) / late_duration), jnp.nan),
         "max_error_after_4s": jnp.where(jnp.any(late > 0), jnp.max(jnp.where(late > 0, en, 0.0)), jnp.nan),
         "final_error": en[last],
-        "effort": _trapz(jnp.sum(jnp.where(traj.valid[:, None], traj.p, 0.0) ** 2, -1), t, w),
+        "effort": trapezoid(jnp.sum(jnp.where(traj.valid[:, None], traj.p, 0.0) ** 2, -1), t, w),
         "peak_abs_p": jnp.max(jnp.where(traj.valid[:, None], jnp.abs(traj.p), 0.0), axis=0),
         "min_singular_value_J": jnp.min(jnp.where(traj.valid, traj.sigma_min, jnp.inf)),
+        "t_near_singular": _first_near_singular(traj, near_singular),
         "t_end": traj.t_end,
         "n_steps": traj.n_steps,
         "status": traj.status,
@@ -71,7 +75,7 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0) ->
         out["min_obstacle_distance"] = jnp.min(per_pair)
         out["min_distance_per_pair"] = per_pair
         out["collided"] = jnp.any(per_pair < scenario.obstacles.r[None, :])
-        out["time_inside_r"] = _trapz(inside, t, w)
+        out["time_inside_r"] = trapezoid(inside, t, w)
     else:
         out["min_obstacle_distance"] = jnp.asarray(jnp.inf, t.dtype)
         out["collided"] = jnp.asarray(False)
@@ -87,6 +91,12 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0) ->
     if traj.theta_hat is not None:
         out["final_theta_hat"] = traj.theta_hat[last]
     return out
+
+
+def _first_near_singular(traj: Trajectory, threshold: float):
+    below = traj.valid & (traj.sigma_min < threshold)
+    stopped = traj.status == STATUS.index("singular_jacobian")
+    return jnp.where(jnp.any(below), traj.t[jnp.argmax(below)], jnp.where(stopped, traj.t_end, jnp.inf))
 
 
 def status_name(code: int) -> str:

@@ -170,8 +170,7 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
     save_pose_grid(out / "fig4_lines_poses.png", {n: arrays[n] for n in lines_}, kinds, obst)
     save_error_figure(out / "fig5_lines_errors.png", {n: arrays[n] for n in lines_}, "line segments: tracking error")
     payload = {n: to_jsonable({k: v for k, v in m.items()}) for n, m in metrics.items()}
-    payload_all = dict(payload)
-    atomic_write_text(out / "results.json", json.dumps(payload_all, indent=2))
+    atomic_write_text(out / "results.json", json.dumps(payload, indent=2))
     atomic_write_text(out / "claims.json", json.dumps([dataclasses.asdict(c) for c in claims], indent=2))
     atomic_write_text(out / "results.md", results_markdown(metrics, claims, quick, wall))
     return {"metrics": metrics, "claims": claims, "wall_s": wall}

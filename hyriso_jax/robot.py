@@ -451,7 +451,7 @@ def make_robot(
 
 def describe(robot: Robot) -> str:
     """A human-readable summary of a robot (links, variables, parameters, Θ₂)."""
-    from .regressor import theta  # local import: robot sits below regressor
+    from .parameters import theta  # local import: robot sits below regressor
 
     s = robot.structure
     lines = [f"robot {s.name!r}: {s.n_links} links, α = {s.n_vars} configuration variables, β = {s.n_theta}"]

@@ -19,7 +19,7 @@ import numpy as np
 from .config import RunConfig
 from .kinematics import robot_shape
 from .metrics import run_metrics, status_name
-from .simulate import Scenario, SolverConfig, Trajectory, simulate
+from .simulation import Scenario, SolverConfig, Trajectory, simulate
 
 
 @dataclasses.dataclass

@@ -42,7 +42,6 @@ def fingerprint(cfg: SweepConfig) -> str:
     arrays, static = eqx.partition(obj, eqx.is_array)
     h = hashlib.sha256()
     h.update(str(jax.tree.structure(arrays)).encode())
-    h.update(repr(jax.tree.leaves(static)).encode())
     h.update(repr(static).encode())
     for leaf in jax.tree.leaves(arrays):
         a = np.asarray(leaf)

@@ -5,7 +5,7 @@ float64 is switched on here (never in the library).  Compiled functions are shar
 leaves, compiles once per robot *structure* however many parameter values are used.
 The plain-autodiff reference quantities (Hessian of T, Christoffel symbols of M, gradients of the
 energies) are computed for a batch of random states in ONE jitted, vmapped function per design and
-shared by test_dynamics.py and test_regressor.py; the paper robot's library outputs at the
+shared by test_dynamics.py and test_parameters.py; the paper robot's library outputs at the
 reference state and at 60 random states come from one more (used by the kinematics, dynamics,
 regressor and sympy tests).
 """

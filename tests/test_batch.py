@@ -32,7 +32,7 @@ import hyriso_jax.runner  # noqa: E402
 import hyriso_jax.sweep  # noqa: E402
 import hyriso_jax.uncertainty  # noqa: E402
 from hyriso_jax.metrics import status_name  # noqa: E402
-from hyriso_jax.regressor import theta  # noqa: E402
+from hyriso_jax.parameters import theta  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP_TOML = ROOT / "configs" / "sweeps" / "circle_pm20.toml"

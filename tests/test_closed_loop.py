@@ -1,4 +1,4 @@
-"""The closed loop (hyriso_jax.simulate): Lyapunov identities along solves, eq. (4), Theorem 1, the
+"""The closed loop (hyriso_jax.simulation): Lyapunov identities along solves, eq. (4), Theorem 1, the
 subtasks in the paper's cluttered scenario and in a joint-limit scenario, disturbances, failure as
 data, compilation reuse and float32.
 
@@ -30,7 +30,7 @@ from hyriso_jax.disturbances import StepForce  # noqa: E402
 from hyriso_jax.metrics import run_metrics  # noqa: E402
 from hyriso_jax.references import Circle, paper_circle  # noqa: E402
 from hyriso_jax.runner import execute, with_horizon  # noqa: E402
-from hyriso_jax.simulate import STATUS, Scenario, SolverConfig, simulate  # noqa: E402
+from hyriso_jax.simulation import STATUS, Scenario, SolverConfig, simulate  # noqa: E402
 from hyriso_jax.subtasks import JointLimits  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"

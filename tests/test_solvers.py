@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 
 from hyriso_jax import config as hconfig  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
-from hyriso_jax.simulate import simulate  # noqa: E402
+from hyriso_jax.simulation import simulate  # noqa: E402
 from hyriso_jax.solvers import Rodas4  # noqa: E402
 
 

@@ -26,7 +26,7 @@ from .disturbances import TipForce
 from .dynamics import actuator_gains, dynamics_terms, solve_spd
 from .kinematics import body_kinematics, tip_jacobian
 from .references import Reference
-from .regressor import regressor, theta
+from .parameters import regressor, theta
 from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
@@ -65,7 +65,10 @@ class Scenario(eqx.Module):
 class SolverConfig:
     """Static configuration of the solve (changing it recompiles).
 
-    ``solver`` one of ``SOLVERS``; ``n_save`` points on the uniform save grid.
+    ``solver`` one of ``SOLVERS``; ``n_save`` points on the uniform save grid; ``checkpoints``
+    only matters when the solve is differentiated (``diffrax.RecursiveCheckpointAdjoint``: None
+    = O(log max_steps) checkpoints and recomputation; more checkpoints = less recomputation
+    and more memory, see ``hyriso_jax.tune``).
     """
 
     solver: str = "tsit5"
@@ -76,6 +79,7 @@ class SolverConfig:
     dt0: float | None = None
     sigma_stop: float = 1e-4
     qd_stop: float = 1e3
+    checkpoints: int | None = None
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
@@ -85,6 +89,8 @@ class SolverConfig:
                 raise ValueError(f"solver.{name}: must be > 0, got {getattr(self, name)}")
         if self.max_steps < 1 or self.n_save < 2:
             raise ValueError("solver.max_steps must be >= 1 and solver.n_save >= 2")
+        if self.checkpoints is not None and not 1 <= self.checkpoints <= self.max_steps:
+            raise ValueError(f"solver.checkpoints: must be in [1, max_steps = {self.max_steps}], got {self.checkpoints}")
 
 
 class LoopTerms(NamedTuple):
@@ -136,6 +142,12 @@ def vector_field(t, y: dict, sc: Scenario) -> dict:
     return dy
 
 
+# A nested jit: diffrax and its adjoint trace the vector field many times (stages, error
+# estimate, interpolation, the backward pass); as a jit-wrapped function its jaxpr is traced once
+# per shape and reused, which halves the tracing time of a differentiated solve.  XLA inlines it.
+_vector_field_jit = eqx.filter_jit(vector_field)
+
+
 class Trajectory(eqx.Module):
     """A closed-loop run on the uniform save grid (points after a terminal event are invalid:
     ``valid`` is False there and the arrays hold NaN)."""
@@ -175,8 +187,8 @@ def _solver(config: SolverConfig):
     ]()
 
 
-def _jump_times(sc: Scenario) -> Array | None:
-    parts = [sc.reference.breakpoints()]
+def _jump_times(sc: Scenario, extra=()) -> Array | None:
+    parts = [sc.reference.breakpoints(), *extra]
     if sc.disturbance is not None:
         parts.append(sc.disturbance.breakpoints())
     ts = jnp.concatenate([jnp.asarray(p, sc.t1.dtype).reshape(-1) for p in parts])
@@ -188,7 +200,8 @@ def _jump_times(sc: Scenario) -> Array | None:
 
 def _events(config: SolverConfig):
     def singular(t, y, args, **kw):
-        J = tip_jacobian(args.plant, y["q"])
+        sc = args[0] if isinstance(args, tuple) else args  # args = scenario or (scenario, extra)
+        J = tip_jacobian(sc.plant, y["q"])
         return damped_pinv(J, 0.0, 0.0)[1] < config.sigma_stop
 
     def runaway(t, y, args, **kw):
@@ -209,7 +222,7 @@ def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
     stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
     events = _events(config)
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(vector_field),
+        diffrax.ODETerm(_vector_field_jit),
         _solver(config),
         t0,
         sc.t1,
@@ -221,6 +234,7 @@ def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
         max_steps=config.max_steps,
         throw=False,
         event=events,
+        adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints),
     )
 
 

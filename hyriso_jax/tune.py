@@ -1,0 +1,739 @@
+"""Gain tuning by gradient descent through the closed-loop solve (``hyriso tune``).
+
+The tunable gains (any subset of Λ, K_s, Γ, ρ, ε and the subtask weights) live in an
+*unconstrained* pytree ``z`` (a dict of arrays): a gain without an upper bound is
+``low + exp(z)`` (positive, scale-free steps), one with bounds ``[low, high]`` is
+``low + (high − low)·sigmoid(z)``.  The objective is the mean over a batch of sampled plants
+(the sweep's uncertainty model and ``(seed, i)`` sampling) of
+
+    w_error ∫_{t ≥ transient} ‖e‖² dt + w_effort ∫ ‖p‖² dt
+        + w_collision ∫ Σ max(0, r + margin − d)² dt + w_failure · [solve failed],
+
+differentiated through ``diffrax.diffeqsolve`` with ``RecursiveCheckpointAdjoint`` (exact
+gradients of the discrete solve; ``SolverConfig.checkpoints`` trades memory for
+recomputation, see the README's tuning section for the measured figures).  The loss and its
+gradient over the whole batch are one jit-compiled call, vmapped over the samples and sharded
+over the local devices like ``batch_metrics``.
+
+The optimiser is optax: clipping by global norm, Adam on a learning-rate schedule, wrapped in
+``optax.apply_if_finite`` (a step with a non-finite gradient is skipped, not applied).  ``tune``
+checkpoints every k steps (one atomically written file) and an interrupted run resumes from
+the last checkpoint with a history identical to an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import io
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Float
+
+from .batch import check_seed, pad_indices, sharded_vmap
+from .simulation import Scenario, SolverConfig, _events, _jump_times, _solver, _state0, _status, loop_terms
+from .subtasks import JointLimits, ObstacleAvoidance
+from .uncertainty import UncertaintyModel, sample_key
+
+# gain name -> (allowed shapes, which controller kinds have it)
+TUNABLE = {
+    "lam": (("scalar", "diagonal"), None),
+    "ks": (("scalar", "diagonal"), None),
+    "gamma": (("scalar", "diagonal"), ("adaptive",)),
+    "rho": (("scalar",), ("robust",)),
+    "eps": (("scalar",), ("robust",)),
+    "obstacle_weight": (("scalar",), None),
+    "limit_weight": (("scalar",), None),
+}
+SCHEDULES = ("constant", "cosine", "warmup_cosine")
+LOSS_TERMS = ("error", "effort", "collision", "failed")
+
+
+class TuneError(ValueError):
+    """A tuning setup that cannot work; the message names the field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GainSpec:
+    """One tunable gain: ``name`` in ``TUNABLE``, ``shape`` "scalar" (one number for the whole
+    diagonal) or "diagonal", and bounds (``high = inf``: ``low + exp(z)``; else a sigmoid box)."""
+
+    name: str
+    shape: str = "scalar"
+    low: float = 0.0
+    high: float = math.inf
+
+    def __post_init__(self):
+        if self.name not in TUNABLE:
+            raise TuneError(f"gains: unknown gain {self.name!r}; allowed: {list(TUNABLE)}")
+        shapes = TUNABLE[self.name][0]
+        if self.shape not in shapes:
+            raise TuneError(f"gains.{self.name}.shape: unknown {self.shape!r}; allowed: {list(shapes)}")
+        if not (math.isfinite(self.low) and self.low >= 0):
+            raise TuneError(f"gains.{self.name}.low: must be a finite number >= 0, got {self.low}")
+        if not self.high > self.low:
+            raise TuneError(f"gains.{self.name}: need low < high, got low = {self.low}, high = {self.high}")
+
+    def natural(self, z):
+        """The gain value of the unconstrained ``z``."""
+        if math.isinf(self.high):
+            return self.low + jnp.exp(z)
+        return self.low + (self.high - self.low) * jax.nn.sigmoid(z)
+
+    def unconstrained(self, x) -> np.ndarray:
+        """The ``z`` of the gain value ``x`` (inverse of ``natural``); ``x`` must lie inside."""
+        x = np.asarray(x, dtype=float)
+        if np.any(x <= self.low) or np.any(x >= self.high):
+            raise TuneError(f"gains.{self.name}: initial value {x.tolist()} is not inside the bounds "
+                            f"({self.low}, {self.high}); widen the bounds or change the controller config")
+        if math.isinf(self.high):
+            return np.log(x - self.low)
+        u = (x - self.low) / (self.high - self.low)
+        return np.log(u) - np.log1p(-u)
+
+
+def _subtask_index(sc: Scenario, cls) -> int | None:
+    for k, st in enumerate(sc.subtasks):
+        if isinstance(st, cls):
+            return k
+    return None
+
+
+def _diag(m):
+    return jnp.diagonal(m)
+
+
+def read_gain(sc: Scenario, name: str):
+    """The current value of gain ``name`` in a scenario (diagonals as vectors)."""
+    c = sc.controller
+    if name == "lam":
+        return _diag(c.lam)
+    if name == "gamma":
+        return _diag(c.gamma)
+    if name in ("ks", "rho", "eps"):
+        return getattr(c, name)
+    k = _subtask_index(sc, ObstacleAvoidance if name == "obstacle_weight" else JointLimits)
+    return sc.subtasks[k].weight
+
+
+def write_gain(sc: Scenario, name: str, value) -> Scenario:
+    """A copy of ``sc`` with gain ``name`` set (a scalar broadcasts over a diagonal)."""
+    c = sc.controller
+    if name in ("lam", "gamma"):
+        m = getattr(c, name)
+        v = jnp.broadcast_to(value, m.shape[:1]).astype(m.dtype)
+        return eqx.tree_at(lambda s: getattr(s.controller, name), sc, jnp.diag(v))
+    if name in ("ks", "rho", "eps"):
+        old = getattr(c, name)
+        return eqx.tree_at(lambda s: getattr(s.controller, name), sc, jnp.broadcast_to(value, old.shape).astype(old.dtype))
+    k = _subtask_index(sc, ObstacleAvoidance if name == "obstacle_weight" else JointLimits)
+    return eqx.tree_at(lambda s: s.subtasks[k].weight, sc, jnp.asarray(value, sc.subtasks[k].weight.dtype))
+
+
+def check_specs(specs: tuple[GainSpec, ...], sc: Scenario) -> None:
+    """Refuse gains the scenario does not have (before any compute)."""
+    if not specs:
+        raise TuneError(f"gains: choose at least one gain to tune; allowed: {list(TUNABLE)}")
+    names = [g.name for g in specs]
+    if len(set(names)) != len(names):
+        raise TuneError(f"gains: a gain is listed twice: {names}")
+    for g in specs:
+        kinds = TUNABLE[g.name][1]
+        if kinds is not None and sc.controller.kind not in kinds:
+            raise TuneError(f"gains.{g.name}: the {sc.controller.kind!r} controller has no {g.name}; "
+                            f"it belongs to {list(kinds)} controllers")
+        if g.name.endswith("_weight"):
+            cls = ObstacleAvoidance if g.name == "obstacle_weight" else JointLimits
+            if _subtask_index(sc, cls) is None:
+                sec = "obstacles" if cls is ObstacleAvoidance else "joint_limits"
+                raise TuneError(f"gains.{g.name}: the scenario has no such subtask (set [{sec}] subtask = true)")
+        if g.name in ("lam", "gamma"):
+            m = np.asarray(getattr(sc.controller, g.name))
+            if np.any(m != np.diag(np.diagonal(m))):
+                raise TuneError(f"gains.{g.name}: only a diagonal {g.name} can be tuned; the controller's is not diagonal")
+        v = np.asarray(read_gain(sc, g.name))
+        if g.shape == "scalar" and v.ndim == 1 and np.ptp(v) > 0:
+            raise TuneError(f"gains.{g.name}.shape: 'scalar' needs equal diagonal entries, the controller has "
+                            f"{v.tolist()}; use shape = 'diagonal'")
+        g.unconstrained(v)
+
+
+def initial_z(specs: tuple[GainSpec, ...], sc: Scenario) -> dict[str, Array]:
+    """The unconstrained parameters of the scenario's current gains."""
+    check_specs(specs, sc)
+    z = {}
+    for g in specs:
+        v = np.asarray(read_gain(sc, g.name))
+        if g.shape == "scalar":
+            v = v.reshape(-1)[0]
+        z[g.name] = jnp.asarray(g.unconstrained(v), sc.q0.dtype)
+    return z
+
+
+def gain_values(z: Mapping[str, Array], specs: tuple[GainSpec, ...]) -> dict[str, Array]:
+    """The natural gain values of ``z``."""
+    return {g.name: g.natural(z[g.name]) for g in specs}
+
+
+def apply_gains(sc: Scenario, z: Mapping[str, Array], specs: tuple[GainSpec, ...]) -> Scenario:
+    """``sc`` with every tuned gain set from ``z``."""
+    for g in specs:
+        sc = write_gain(sc, g.name, g.natural(z[g.name]))
+    return sc
+
+
+class Objective(eqx.Module):
+    """Weights of the tuning objective (array leaves: changing them never retraces)."""
+
+    transient: Float[Array, ""]
+    w_error: Float[Array, ""]
+    w_effort: Float[Array, ""]
+    w_collision: Float[Array, ""]
+    margin: Float[Array, ""]
+    w_failure: Float[Array, ""]
+
+
+def make_objective(transient=0.0, w_error=1.0, w_effort=0.0, w_collision=0.0, margin=0.0, w_failure=1.0) -> Objective:
+    vals = dict(transient=transient, w_error=w_error, w_effort=w_effort, w_collision=w_collision, margin=margin,
+                w_failure=w_failure)
+    for k, v in vals.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise TuneError(f"objective.{k}: expected a finite number >= 0, got {v!r}")
+    return Objective(**{k: jnp.asarray(float(v)) for k, v in vals.items()})
+
+
+def _cost_rates(t, y, args):
+    """The closed loop of ``vector_field`` plus the running costs as quadrature states."""
+    sc, obj = args
+    core = {k: v for k, v in y.items() if k != "cost"}
+    lt = loop_terms(t, core, sc)
+    dy = {"q": core["qd"], "qd": lt.qdd}
+    if "theta_hat" in core:
+        dy["theta_hat"] = lt.theta_hat_dot
+    e2 = jnp.sum(lt.e * lt.e)
+    rates = {"error": jnp.where(t >= obj.transient, e2, jnp.zeros_like(e2)), "effort": jnp.sum(lt.p * lt.p)}
+    if sc.obstacles is not None:
+        gap = jnp.maximum(sc.obstacles.r[None, :] + obj.margin - sc.obstacles.distances(sc.plant, core["q"]), 0.0)
+        rates["collision"] = jnp.sum(gap * gap)
+    else:
+        rates["collision"] = jnp.zeros_like(e2)
+    dy["cost"] = rates
+    return dy
+
+
+_cost_rates_jit = eqx.filter_jit(_cost_rates)  # traced once, reused by diffrax and the adjoint
+
+
+def solve_costs(sc: Scenario, obj: Objective, config: SolverConfig) -> dict[str, Array]:
+    """The objective's terms of one run and their weighted ``total``.
+
+    The running costs ∫‖e‖² (from ``obj.transient``), ∫‖p‖² and the clearance penalty are
+    integrated as extra ODE states (to the solver's tolerance, with the transient as a step
+    boundary), so no trajectory is saved and the adjoint carries only the state.  A run stopped
+    by a terminal event counts up to its end and adds ``w_failure``."""
+    y0 = dict(_state0(sc))
+    zero = jnp.zeros((), sc.q0.dtype)
+    y0["cost"] = {"error": zero, "effort": zero, "collision": zero}
+    t0 = jnp.zeros((), sc.q0.dtype)
+    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
+    jumps = _jump_times(sc, extra=(obj.transient,))
+    stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(_cost_rates_jit), _solver(config), t0, sc.t1, config.dt0, y0, args=(sc, obj),
+        saveat=diffrax.SaveAt(t1=True), stepsize_controller=stepsize, max_steps=config.max_steps, throw=False,
+        event=_events(config), adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints),
+    )
+    cost = jax.tree.map(lambda x: x[-1], sol.ys["cost"])
+    status = _status(sol)
+    failed = (status != 0).astype(sc.q0.dtype)
+    # a failed solve's partial integrals may be non-finite: its loss is then w_failure alone
+    cost = {k: jnp.where(jnp.isfinite(v), v, 0.0) for k, v in cost.items()}
+    total = obj.w_error * cost["error"] + obj.w_effort * cost["effort"] + obj.w_collision * cost["collision"] \
+        + obj.w_failure * failed
+    return {"total": total, **cost, "failed": failed, "n_steps": sol.stats["num_steps"], "status": status}
+
+
+class TuningProblem(eqx.Module):
+    """What the batch objective needs besides ``z`` and the sample indices."""
+
+    nominal: Scenario
+    model: UncertaintyModel
+    objective: Objective
+    seed: Array
+    specs: tuple[GainSpec, ...] = eqx.field(static=True)
+    solver: SolverConfig = eqx.field(static=True)
+
+
+def make_problem(nominal: Scenario, model: UncertaintyModel, objective: Objective, specs, seed: int,
+                 solver: SolverConfig) -> TuningProblem:
+    specs = tuple(specs)
+    check_specs(specs, nominal)
+    check_seed(seed)
+    return TuningProblem(nominal, model, objective, jnp.asarray(seed, jnp.uint32), specs, solver)
+
+
+def sample_scenario(problem: TuningProblem, index, z) -> Scenario:
+    """Sample ``index`` of the problem's plants, with the gains of ``z``."""
+    sc = problem.model.sample_scenario(sample_key(problem.seed, index), problem.nominal)
+    return apply_gains(sc, z, problem.specs)
+
+
+def _sample_terms(index, ops):
+    z, problem = ops
+    sc = sample_scenario(problem, index, z)
+    return solve_costs(sc, problem.objective, problem.solver)
+
+
+def _batch_loss(z, problem: TuningProblem, indices, weights, n_devices: int):
+    per = sharded_vmap(_sample_terms, indices, (z, problem), n_devices)
+    mean = {k: jnp.sum(weights * per[k]) / jnp.sum(weights) for k in ("total",) + LOSS_TERMS}
+    return mean["total"], (mean, per)
+
+
+@eqx.filter_jit
+def _loss_jit(z, problem, indices, weights, n_devices):
+    return _batch_loss(z, problem, indices, weights, n_devices)
+
+
+_value_and_grad = eqx.filter_jit(eqx.filter_value_and_grad(_batch_loss, has_aux=True))
+
+
+def _prepare_indices(indices, n_devices):
+    n_devices = n_devices or len(jax.devices())
+    idx, B = pad_indices(indices, n_devices)
+    weights = (np.arange(idx.shape[0]) < B).astype(float)
+    return jnp.asarray(idx), jnp.asarray(weights), n_devices
+
+
+def batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None):
+    """``(loss, (mean terms, per-sample terms))`` of the gains ``z`` over samples ``indices``
+    (one jit-compiled call; changing z, seeds, weights or plant values never retraces)."""
+    idx, wts, nd = _prepare_indices(indices, n_devices)
+    loss, (mean, per) = _loss_jit(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
+    B = int(np.sum(np.asarray(wts)))
+    return loss, (mean, jax.tree.map(lambda x: x[:B], per))
+
+
+def loss_and_grad(z, problem: TuningProblem, indices, n_devices: int | None = None):
+    """``((loss, (mean terms, per-sample terms)), ∂loss/∂z)`` in one jit-compiled call."""
+    idx, wts, nd = _prepare_indices(indices, n_devices)
+    return _value_and_grad(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
+
+
+# --- optimiser ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizerConfig:
+    steps: int = 100
+    learning_rate: float = 0.05
+    schedule: str = "cosine"
+    warmup: int = 0
+    clip: float = 1.0
+    patience: int = 25
+    min_delta: float = 1e-4  # relative improvement that resets the patience counter
+    checkpoint_every: int = 5
+    max_bad_steps: int = 5  # consecutive non-finite gradients before apply_if_finite gives up
+
+    def __post_init__(self):
+        for k in ("steps", "patience", "checkpoint_every", "max_bad_steps"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise TuneError(f"optimizer.{k}: expected an integer >= 1, got {v!r}")
+        if isinstance(self.warmup, bool) or not isinstance(self.warmup, int) or not 0 <= self.warmup < self.steps:
+            raise TuneError(f"optimizer.warmup: expected an integer in [0, steps), got {self.warmup!r}")
+        for k in ("learning_rate", "clip"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise TuneError(f"optimizer.{k}: expected a number > 0, got {v!r}")
+        if not (isinstance(self.min_delta, (int, float)) and self.min_delta >= 0):
+            raise TuneError(f"optimizer.min_delta: expected a number >= 0, got {self.min_delta!r}")
+        if self.schedule not in SCHEDULES:
+            raise TuneError(f"optimizer.schedule: unknown {self.schedule!r}; allowed: {list(SCHEDULES)}")
+
+
+@functools.lru_cache(maxsize=32)
+def make_optimizer(cfg: OptimizerConfig) -> optax.GradientTransformation:
+    """Clip by global norm → Adam on the schedule, inside ``apply_if_finite``.  Cached, so that
+    equal configs give the same object (and the same compiled training step)."""
+    lr = cfg.learning_rate
+    if cfg.schedule == "constant":
+        sched = optax.constant_schedule(lr)
+    elif cfg.schedule == "cosine":
+        sched = optax.cosine_decay_schedule(lr, cfg.steps, alpha=0.1)
+    else:
+        sched = optax.warmup_cosine_decay_schedule(0.1 * lr, lr, max(cfg.warmup, 1), cfg.steps, 0.1 * lr)
+    opt = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(sched))
+    return optax.apply_if_finite(opt, cfg.max_bad_steps)
+
+
+@eqx.filter_jit
+def _apply_update(g, opt_state, z, optimizer):
+    updates, opt_state = optimizer.update(g, opt_state, z)
+    gnorm = jnp.sqrt(sum(jnp.sum(x * x) for x in jax.tree.leaves(g)))
+    return optax.apply_updates(z, updates), opt_state, gnorm
+
+
+def train_step(z, opt_state, problem: TuningProblem, indices, optimizer, n_devices: int | None = None):
+    """One optimiser step: ``(z, opt_state, loss, mean terms, gradient norm)``; the loss is that
+    of the gains *before* the step.  The gradient is the same compiled call as ``loss_and_grad``."""
+    (loss, (mean, _)), g = loss_and_grad(z, problem, indices, n_devices)
+    z, opt_state, gnorm = _apply_update(g, opt_state, z, optimizer)
+    return z, opt_state, loss, mean, gnorm
+
+
+# --- the tuning loop ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class TuneConfig:
+    """A validated tuning job (``load_tune`` builds it from TOML)."""
+
+    name: str
+    problem: TuningProblem
+    optimizer: OptimizerConfig
+    samples: int  # training batch: samples 0 … samples−1 of (model, seed)
+    eval_samples: int
+    eval_seed: int
+    run_path: str  # the run file whose scenario is tuned (best_gains.toml builds on it)
+    horizon: float | None  # the horizon override, if any
+    raw: dict
+    source: str = "<tune>"
+    uncertainty_raw: dict = dataclasses.field(default_factory=dict)
+
+
+def _fingerprint(cfg: TuneConfig) -> str:
+    import hashlib
+
+    arrays, static = eqx.partition(cfg.problem, eqx.is_array)
+    h = hashlib.sha256(repr(static).encode())
+    for leaf in jax.tree.leaves(arrays):
+        a = np.asarray(leaf)
+        h.update(str((a.dtype, a.shape)).encode() + a.tobytes())
+    h.update(repr((cfg.optimizer, cfg.samples)).encode())
+    return h.hexdigest()
+
+
+def _row(step, loss, mean, gnorm, z, specs) -> dict[str, Any]:
+    row: dict[str, Any] = {"step": step, "loss": float(loss)}
+    row.update({k: float(mean[k]) for k in LOSS_TERMS})
+    row["grad_norm"] = float(gnorm)
+    for name, v in gain_values(z, specs).items():
+        v = np.asarray(v).reshape(-1)
+        if v.size == 1:
+            row[name] = float(v[0])
+        else:
+            row.update({f"{name}_{i + 1}": float(x) for i, x in enumerate(v)})
+    return row
+
+
+def _save_checkpoint(path: Path, state: dict, meta: dict) -> None:
+    from .runner import atomic_write_bytes
+
+    leaves = jax.tree.leaves(state)
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.asarray(json.dumps(meta)), **{f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)})
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path, template: dict) -> tuple[dict, dict]:
+    with np.load(path) as f:
+        meta = json.loads(str(f["meta"]))
+        leaves = [f[f"leaf_{i}"] for i in range(len(jax.tree.leaves(template)))]
+    treedef = jax.tree.structure(template)
+    old = jax.tree.leaves(template)
+    state = jax.tree.unflatten(treedef, [jnp.asarray(x, dtype=o.dtype) for x, o in zip(leaves, old)])
+    return state, meta
+
+
+def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progress: bool = True,
+         stop_after: int | None = None, evaluate: bool = True) -> dict[str, Any]:
+    """Run (or resume) a tuning job into ``out``; returns the summary (also in ``summary.json``).
+
+    Writes ``history.csv``, ``checkpoint.npz`` (every ``checkpoint_every`` steps), at the end
+    ``best_gains.toml`` / ``initial_gains.toml`` (run configs with a ``[sweep]`` table, accepted
+    by ``hyriso run`` and ``hyriso sweep``), the held-out evaluation, ``loss.png`` and
+    ``report.md``.  ``stop_after`` ends the call after that many new steps *without* writing a
+    checkpoint, as a kill would (for tests of resumption).
+    """
+    from .runner import atomic_write_text, to_jsonable
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    opt_cfg = cfg.optimizer if steps is None else dataclasses.replace(cfg.optimizer, steps=int(steps))
+    problem, specs = cfg.problem, cfg.problem.specs
+    optimizer = make_optimizer(opt_cfg)
+    z0 = initial_z(specs, problem.nominal)
+    fp = _fingerprint(dataclasses.replace(cfg, optimizer=opt_cfg))
+    state = {"z": z0, "opt_state": optimizer.init(z0), "best_z": z0}
+    meta = {"fingerprint": fp, "step": 0, "history": [], "best_loss": math.inf, "best_step": -1, "name": cfg.name}
+    ckpt = out / "checkpoint.npz"
+    if ckpt.exists():
+        state_c, meta_c = _load_checkpoint(ckpt, state)
+        if meta_c.get("fingerprint") != fp:
+            raise TuneError(f"{out}: holds a different tuning job (config, samples or steps differ); "
+                            "use another --out folder or delete this one")
+        state, meta = state_c, meta_c
+    train_idx = np.arange(cfg.samples)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=opt_cfg.steps, initial=meta["step"], desc=f"tune {cfg.name}", unit="step")
+    t0 = time.perf_counter()
+    new = 0
+    z, opt_state = state["z"], state["opt_state"]
+    stopped_early = False
+    try:
+        while meta["step"] < opt_cfg.steps:
+            if meta["step"] - max(meta["best_step"], 0) >= opt_cfg.patience and meta["best_step"] >= 0:
+                stopped_early = True
+                break
+            if stop_after is not None and new >= stop_after:
+                return {"complete": False, "step": meta["step"]}
+            z_before = z
+            z, opt_state, loss, mean, gnorm = train_step(z, opt_state, problem, train_idx, optimizer)
+            loss = float(loss)
+            row = _row(meta["step"], loss, mean, gnorm, z_before, specs)  # the loss of the gains before the step
+            meta["history"].append(row)
+            if math.isfinite(loss) and loss < meta["best_loss"] * (1.0 - opt_cfg.min_delta):
+                meta["best_loss"], meta["best_step"] = loss, meta["step"]
+                state["best_z"] = z_before
+            meta["step"] += 1
+            new += 1
+            if bar is not None:
+                bar.set_postfix(loss=f"{loss:.4g}")
+                bar.update(1)
+            if meta["step"] % opt_cfg.checkpoint_every == 0:
+                state.update(z=z, opt_state=opt_state)
+                _save_checkpoint(ckpt, state, meta)
+    finally:
+        if bar is not None:
+            bar.close()
+    state.update(z=z, opt_state=opt_state)
+    _save_checkpoint(ckpt, state, meta)
+    _write_history(out / "history.csv", meta["history"])
+    wall = time.perf_counter() - t0
+    timing_path = out / "timing.json"
+    prev = json.loads(timing_path.read_text())["wall_s"] if timing_path.exists() else 0.0
+    atomic_write_text(timing_path, json.dumps({"wall_s": prev + wall}))
+    best_z = state["best_z"]
+    summary: dict[str, Any] = {
+        "name": cfg.name, "steps": meta["step"], "stopped_early": stopped_early or meta["step"] < opt_cfg.steps,
+        "best_step": meta["best_step"], "best_loss": meta["best_loss"],
+        "initial_loss": meta["history"][0]["loss"] if meta["history"] else math.nan,
+        "initial_gains": _plain(gain_values(z0, specs)), "best_gains": _plain(gain_values(best_z, specs)),
+        "skipped_steps": int(sum(not math.isfinite(r["loss"]) or not math.isfinite(r["grad_norm"]) for r in meta["history"])),
+        "tuning_wall_s": prev + wall,
+    }
+    # the nominal plant's loss terms under the tuned gains (what `hyriso run best_gains.toml` gives)
+    summary["nominal_terms"] = _nominal_terms(problem, best_z)
+    best_sc = apply_gains(problem.nominal, best_z, specs)
+    atomic_write_text(out / "best_gains.toml", gains_toml(cfg, best_sc, f"{cfg.name}_tuned", summary))
+    atomic_write_text(out / "initial_gains.toml", gains_toml(cfg, problem.nominal, f"{cfg.name}_initial", summary))
+    if evaluate:
+        summary["evaluation"] = _evaluate(cfg, out, z0, best_z, progress)
+    atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
+    _write_report(out, cfg, summary, meta["history"])
+    return summary
+
+
+def _plain(d):
+    return {k: (np.asarray(v).tolist()) for k, v in d.items()}
+
+
+@eqx.filter_jit
+def _nominal_terms_jit(problem, z):
+    sc = apply_gains(problem.nominal, z, problem.specs)
+    return solve_costs(sc, problem.objective, problem.solver)
+
+
+def _nominal_terms(problem, z) -> dict[str, float]:
+    return {k: float(v) for k, v in _nominal_terms_jit(problem, z).items() if k in ("total",) + LOSS_TERMS}
+
+
+def _write_history(path: Path, rows: list[dict]) -> None:
+    from .runner import atomic_write_text
+
+    if not rows:
+        atomic_write_text(path, "")
+        return
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_history(path: str | Path) -> list[dict[str, float]]:
+    """``history.csv`` as a list of rows (floats; ``step`` as int)."""
+    with open(path) as fh:
+        return [{k: (int(v) if k == "step" else float(v)) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in np.asarray(v).tolist()) + "]" if not isinstance(v, (list, tuple)) \
+            else "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    v = float(v)
+    return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+
+
+def controller_table(sc: Scenario) -> dict[str, Any]:
+    """The ``[controller]`` table of a scenario's controller (every gain written out)."""
+    c = sc.controller
+    lam = np.asarray(c.lam)
+    gamma = np.asarray(c.gamma)
+    tbl: dict[str, Any] = {"kind": c.kind}
+    if np.any(lam != np.diag(np.diagonal(lam))) or np.any(gamma != np.diag(np.diagonal(gamma))):
+        raise TuneError("controller: a non-diagonal Λ or Γ cannot be written to TOML")
+    tbl["lam"] = np.diagonal(lam).tolist()
+    tbl["ks"] = np.asarray(c.ks).tolist()
+    tbl["gamma"] = np.diagonal(gamma).tolist()
+    tbl["rho"] = float(c.rho)
+    tbl["eps"] = float(c.eps)
+    tbl["theta0"] = np.asarray(c.theta0).tolist()
+    tbl["feedforward"] = bool(c.feedforward)
+    tbl["pinv_threshold"] = float(c.pinv_threshold)
+    tbl["pinv_max_damping"] = float(c.pinv_max_damping)
+    if c.adaptation_gains is not None:
+        tbl["adaptation_gains"] = np.asarray(c.adaptation_gains).tolist()
+    return tbl
+
+
+def gains_toml(cfg: TuneConfig, sc: Scenario, name: str, summary: Mapping[str, Any]) -> str:
+    """A run config on ``cfg``'s run file with ``sc``'s gains, plus a ``[sweep]`` table (the
+    tuner's uncertainty model on the held-out seed): ``hyriso run FILE`` runs the nominal plant,
+    ``hyriso sweep FILE --out DIR`` sweeps the held-out samples."""
+    run_path = Path(cfg.run_path).resolve()
+    lines = [f"# Written by `hyriso tune` ({cfg.name}): the run {run_path.name} with the gains below.",
+             f"# best step {summary['best_step']}, training loss {summary['best_loss']:.6g} "
+             f"(initial {summary['initial_loss']:.6g}).",
+             f"base = {_toml_value(str(run_path))}", f"name = {_toml_value(name)}"]
+    if cfg.horizon is not None:
+        lines.append(f"horizon = {_toml_value(cfg.horizon)}")
+    lines += ["", "[controller]"] + [f"{k} = {_toml_value(v)}" for k, v in controller_table(sc).items()]
+    for cls, sec in ((ObstacleAvoidance, "obstacles"), (JointLimits, "joint_limits")):
+        k = _subtask_index(sc, cls)
+        if k is not None:
+            lines += ["", f"[{sec}]", f"weight = {_toml_value(float(sc.subtasks[k].weight))}"]
+    sol = cfg.problem.solver
+    lines += ["", "[solver]", f"max_steps = {sol.max_steps}"] + ([f"checkpoints = {sol.checkpoints}"] if sol.checkpoints else [])
+    lines += ["", "[sweep]", f"samples = {cfg.eval_samples}", f"chunk = {min(cfg.eval_samples, 64)}",
+              f"seed = {cfg.eval_seed}", "", "[sweep.uncertainty]"]
+    for k, v in cfg.uncertainty_raw.items():
+        if isinstance(v, dict) and k == "params":
+            for pn, spec in v.items():
+                lines.append(f"params.{pn} = {_toml_value(spec)}")
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[str, Any]:
+    """Initial vs tuned gains on held-out samples (``eval_seed``): the objective's terms and the
+    sweep statistics of both (two sweeps of the written gain files), paired by sample."""
+    from .config import load_sweep
+    from .sweep import load_results, run_sweep
+
+    held = dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
+    res: dict[str, Any] = {"eval_seed": cfg.eval_seed, "eval_samples": cfg.eval_samples}
+    per = {}
+    for label, z in (("initial", z0), ("tuned", best_z)):
+        loss, (mean, per_s) = batch_loss(z, held, np.arange(cfg.eval_samples))
+        res[f"{label}_loss"] = float(loss)
+        res[f"{label}_terms"] = {k: float(v) for k, v in mean.items()}
+        per[label] = np.asarray(per_s["total"])
+    res["fraction_tuned_better"] = float(np.mean(per["tuned"] < per["initial"]))
+    sweeps = {}
+    for label in ("initial", "tuned"):
+        scfg = load_sweep(out / ("best_gains.toml" if label == "tuned" else "initial_gains.toml"))
+        summ = run_sweep(scfg, out / "evaluation" / label, progress=progress)
+        ctrl = next(iter(summ["controllers"].values()))
+        sweeps[label] = load_results(out / "evaluation" / label)
+        res[f"{label}_sweep"] = {"failure_rate": ctrl["failure_rate"], "collision_rate": ctrl["collision_rate"],
+                                 "rms_error": ctrl["metrics"].get("rms_error"),
+                                 "rms_error_after_4s": ctrl["metrics"].get("rms_error_after_4s"),
+                                 "effort": ctrl["metrics"].get("effort")}
+    a = next(k for k in sweeps["tuned"] if k.endswith("/rms_error"))
+    b = next(k for k in sweeps["initial"] if k.endswith("/rms_error"))
+    ok = (sweeps["tuned"][a.replace("rms_error", "status")] == 0) & (sweeps["initial"][b.replace("rms_error", "status")] == 0)
+    xa, xb = sweeps["tuned"][a][ok], sweeps["initial"][b][ok]
+    res["paired_rms_error"] = {"n": int(ok.sum()), "fraction_tuned_better": float(np.mean(xa < xb)) if ok.any() else math.nan,
+                               "median_difference_tuned_minus_initial": float(np.median(xa - xb)) if ok.any() else math.nan}
+    res["_ecdf"] = {"initial": np.sort(xb).tolist(), "tuned": np.sort(xa).tolist()}
+    return res
+
+
+def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]) -> None:
+    from matplotlib.figure import Figure
+
+    from .runner import atomic_write_text
+
+    fig = Figure(figsize=(6, 3.4))
+    ax = fig.add_subplot()
+    steps = [r["step"] for r in history]
+    ax.plot(steps, [r["loss"] for r in history], label="training loss")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "loss.png", dpi=110)
+    ev = summary.get("evaluation")
+    lines = [f"# Tuning {cfg.name}", "",
+             f"{summary['steps']} steps ({'early stop' if summary['stopped_early'] else 'all steps'}), "
+             f"{summary['skipped_steps']} skipped (non-finite), {summary['tuning_wall_s']:.1f} s of compute; "
+             f"training batch: {cfg.samples} samples of seed {int(cfg.problem.seed)}.", "",
+             f"Training loss {summary['initial_loss']:.6g} → {summary['best_loss']:.6g} (best step {summary['best_step']}).", "",
+             "| gain | initial | tuned |", "|---|---|---|"]
+    for k in summary["initial_gains"]:
+        lines.append(f"| {k} | {summary['initial_gains'][k]} | {np.round(summary['best_gains'][k], 6).tolist()} |")
+    lines += ["", "![loss](loss.png)", ""]
+    if ev:
+        fig = Figure(figsize=(6, 3.4))
+        ax = fig.add_subplot()
+        for label, x in ev.pop("_ecdf").items():
+            x = np.asarray(x)
+            ax.step(x, np.arange(1, x.size + 1) / max(x.size, 1), where="post", label=label)
+        ax.set_xscale("log")
+        ax.set_xlabel("RMS tracking error [m] (held-out samples)")
+        ax.set_ylabel("fraction of samples")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "before_after_ecdf.png", dpi=110)
+        lines += [f"## Held-out evaluation ({ev['eval_samples']} samples, seed {ev['eval_seed']})", "",
+                  "| | loss | error term | effort term | collision term | failure rate | RMS error p50 | p95 |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for label in ("initial", "tuned"):
+            t, s = ev[f"{label}_terms"], ev[f"{label}_sweep"]
+            r = s["rms_error"] or {"p50": math.nan, "p95": math.nan}
+            lines.append(f"| {label} | {ev[f'{label}_loss']:.5g} | {t['error']:.5g} | {t['effort']:.5g} | {t['collision']:.5g} | "
+                         f"{s['failure_rate']:.3g} | {r['p50']:.4g} | {r['p95']:.4g} |")
+        p = ev["paired_rms_error"]
+        lines += ["", f"Tuned better than initial (RMS error, same samples): {p['fraction_tuned_better']:.3g} of {p['n']}; "
+                  f"median difference {p['median_difference_tuned_minus_initial']:.4g} m; by the objective: "
+                  f"{ev['fraction_tuned_better']:.3g}.", "", "![before/after](before_after_ecdf.png)", "",
+                  "The evaluation sweeps are in `evaluation/initial` and `evaluation/tuned` "
+                  "(`hyriso sweep best_gains.toml --out DIR` repeats the tuned one)."]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
