@@ -115,6 +115,34 @@ class JointLimits(Subtask):
         return self.weight * jnp.prod(factor)
 
 
+class JointCentring(Subtask):
+    """½ w ‖q − q_c‖²: a joint-centring potential, ψ = −w (q − q_c) through eq. (13).
+
+    Not in the paper: a simple null-space term that holds the internal (self-)motion which
+    the task leaves free when ψ = 0 (the study's null-space ablation).  Its gradient lies partly
+    in the task space, but (I − J⁺J) in v removes that part, so it does not change eq. (4).
+
+    Attributes:
+        center: ``(α,)`` the configuration q_c it pulls toward (e.g. the initial pose).
+        weight: w ≥ 0 [1/s] (0: ψ = 0 exactly, the paper's loop).
+    """
+
+    center: Float[Array, " n"]
+    weight: Float[Array, ""]
+
+    def __init__(self, center, weight=1.0):
+        center = np.asarray(center, dtype=float)
+        if center.ndim != 1:
+            raise ValueError(f"joint centring: center must be a vector, got shape {center.shape}")
+        if not float(weight) >= 0:
+            raise ValueError(f"joint centring: weight must be >= 0, got {weight}")
+        self.center = jnp.asarray(center)
+        self.weight = jnp.asarray(float(weight))
+
+    def potential(self, robot, q):
+        return 0.5 * self.weight * jnp.sum((q - self.center) ** 2)
+
+
 def subtask_potential(subtasks: tuple[Subtask, ...], robot: Robot, q) -> Float[Array, ""]:
     """Σ of the subtask potentials (zero for no subtasks)."""
     return sum((st.potential(robot, q) for st in subtasks), jnp.zeros((), q.dtype))

@@ -24,7 +24,7 @@ from .runner import atomic_write_bytes, atomic_write_text, to_jsonable
 
 STAT_METRICS = ("rms_error", "rms_error_after_4s", "max_error_after_4s", "final_error", "effort",
                 "min_obstacle_distance", "time_inside_r", "min_singular_value_J", "n_steps", "theta_error_norm")
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2  # 2: metrics gained t_near_singular
 
 
 class SweepError(RuntimeError):
@@ -92,10 +92,12 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
     return manifest
 
 
-def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chunks: int | None = None) -> dict:
+def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chunks: int | None = None,
+              report: bool = True) -> dict:
     """Run (or resume) a sweep into ``out``; returns the summary (also written to disk).
 
-    ``max_chunks`` stops after that many newly computed chunks (for tests of resumption).
+    ``max_chunks`` stops after that many newly computed chunks (for tests of resumption);
+    ``report=False`` skips ``report.md`` and its figures (summary.json is always written).
     """
     out = Path(out)
     _prepare(out, cfg)
@@ -139,7 +141,8 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
     summary = aggregate(out, cfg)
     summary["wall_s"] = timing["wall_s"]
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
-    write_report(out, summary)
+    if report:
+        write_report(out, summary)
     return summary
 
 

@@ -1,0 +1,324 @@
+"""The reproduction study (hyriso_jax.study, experiments/reproduction_study.py): the verdict
+rules on constructed metric tables, the joint-centring subtask, every ablation switch (it changes
+the trajectory; its neutral value reproduces the configured paper run), and ``--quick`` end to end
+(slow).
+
+Cost control: every simulation is 1 s with 51 save points; the circle family compiles once per
+controller kind and static switch (adaptive, robust, feed-forward off, scaled entry), the paper's
+own configs once per structure (module fixtures share them).
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import dataclasses  # noqa: E402
+import importlib.util  # noqa: E402
+import json  # noqa: E402
+import re  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from hyriso_jax import study  # noqa: E402
+from hyriso_jax.dynamics import actuator_gains  # noqa: E402
+from hyriso_jax.paper import VERDICTS, judge_claims, load_paper_runs  # noqa: E402
+from hyriso_jax.runner import with_horizon  # noqa: E402
+from hyriso_jax.simulation import simulate  # noqa: E402
+from hyriso_jax.subtasks import JointCentring, null_space_velocity  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+REPRO, PARTLY, NOT = VERDICTS
+HORIZON, N_SAVE = 1.0, 51
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+# --- verdicts on constructed tables -----------------------------------------------------------
+
+
+def tab(**ctrls):
+    """{controller: {metric: array}} with status 0 unless given."""
+    out = {}
+    for c, m in ctrls.items():
+        m = {k: np.asarray(v, dtype=float) for k, v in m.items()}
+        n = next(iter(m.values())).shape[0]
+        m.setdefault("status", np.zeros(n, int))
+        out[c] = m
+    return out
+
+
+RNG = np.random.default_rng(0)
+BASE = RNG.uniform(0.005, 0.02, 50)  # 50 plants' adaptive RMS errors after 4 s
+
+
+def test_verdict_thresholds():
+    assert study.verdict([1.0, 0.95]) == REPRO
+    assert study.verdict([0.0, 0.49]) == NOT
+    assert study.verdict([0.95, 0.3]) == PARTLY
+    assert study.verdict([0.6]) == PARTLY
+    with pytest.raises(ValueError):
+        study.verdict([np.nan])
+
+
+def test_claim_a_holds_fails_partial():
+    k = study.KEY
+    holds = study.judge_a(tab(adaptive={k: BASE}, robust={k: 1.3 * BASE}))
+    fails = study.judge_a(tab(adaptive={k: BASE}, robust={k: 10 * BASE}))
+    part = study.judge_a(tab(adaptive={k: BASE}, robust={k: 3 * BASE}))  # within 4x but not 2x
+    assert (holds["verdict"], fails["verdict"], part["verdict"]) == (REPRO, NOT, PARTLY)
+    assert holds["conditions"]["ratio in [1/2, 2]"] == 1.0
+    assert part["conditions"] == {"ratio in [1/2, 2]": 0.0, "ratio in [1/4, 4]": 1.0}
+    assert holds["evidence"]["paired_robust_vs_adaptive"]["median_ratio"] == pytest.approx(1.3)
+    assert holds["evidence"]["paired_robust_vs_adaptive"]["fraction_a_better"] == 0.0
+
+
+def test_claim_a_failures_count_against():
+    k = study.KEY
+    st = np.zeros(50, int)
+    st[:10] = 2  # 20 % of the robust runs stopped (singular J)
+    v = study.judge_a(tab(adaptive={k: BASE}, robust={k: BASE, "status": st}))
+    assert v["verdict"] == PARTLY and v["conditions"]["ratio in [1/2, 2]"] == pytest.approx(0.8)
+    assert v["evidence"]["robust"]["failure_rate"] == pytest.approx(0.2)
+
+
+def test_claim_b_holds_fails_partial():
+    k = study.KEY
+    und = tab(adaptive={k: BASE}, robust={k: BASE})
+    holds = study.judge_b(und, tab(adaptive={k: 5 * BASE}, robust={k: 1.5 * BASE}))
+    fails = study.judge_b(und, tab(adaptive={k: 1.1 * BASE}, robust={k: 3 * BASE}))
+    # robust degrades more than 2x on half the plants, the rest holds: a split
+    mixed = np.where(np.arange(50) < 25, 1.5, 2.5)
+    part = study.judge_b(und, tab(adaptive={k: 5 * BASE}, robust={k: mixed * BASE}))
+    assert (holds["verdict"], fails["verdict"], part["verdict"]) == (REPRO, NOT, PARTLY)
+    assert part["conditions"]["robust degrades <= 2x"] == pytest.approx(0.5)
+    assert holds["evidence"]["median_degradation_adaptive"] == pytest.approx(5.0)
+    with pytest.raises(ValueError, match="different samples"):
+        study.judge_b(und, tab(adaptive={k: BASE[:3]}, robust={k: BASE[:3]}))
+
+
+def test_claim_c_holds_fails_partial():
+    n = 20
+    yes, no = np.ones(n), np.zeros(n)
+    d = np.full(n, 0.5)
+
+    def t(col_a, col_r):
+        return tab(adaptive={"collided": col_a, "min_obstacle_distance": d}, robust={"collided": col_r, "min_obstacle_distance": d})
+
+    assert study.judge_c(t(yes, yes), t(no, no), 0.3)["verdict"] == REPRO
+    assert study.judge_c(t(no, no), t(yes, yes), 0.3)["verdict"] == NOT
+    part = study.judge_c(t(yes, yes), t(yes, no), 0.3)  # the adaptive one still collides with the subtask
+    assert part["verdict"] == PARTLY
+    assert part["conditions"]["adaptive clear of r with subtask"] == 0.0
+    assert part["evidence"]["adaptive"]["collision_rate_with"] == 1.0
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_one_plant_reduces_to_the_paper_rules(case):
+    """On the nominal plant the study's verdicts are hyriso_jax.paper.judge_claims'."""
+    rng = np.random.default_rng(case)
+    k = study.KEY
+    m = {}
+    for name in ("circle_adaptive", "circle_robust", "circle_adaptive_disturbed", "circle_robust_disturbed"):
+        m[name] = {k: float(10 ** rng.uniform(-2.5, -0.5)), "status": 0, "collided": False, "min_obstacle_distance": 1.0}
+    for name in ("lines_adaptive", "lines_robust", "lines_adaptive_subtask", "lines_robust_subtask"):
+        col = bool(rng.integers(2))
+        m[name] = {k: 0.01, "status": 0, "collided": col, "min_obstacle_distance": 0.2 if col else 0.4}
+    paper = [c.verdict for c in judge_claims(m)]
+    nt = lambda a, r: study.nominal_table(m, {"adaptive": a, "robust": r})  # noqa: E731
+    mine = [study.judge_a(nt("circle_adaptive", "circle_robust"))["verdict"],
+            study.judge_b(nt("circle_adaptive", "circle_robust"),
+                          nt("circle_adaptive_disturbed", "circle_robust_disturbed"))["verdict"],
+            study.judge_c(nt("lines_adaptive", "lines_robust"), nt("lines_adaptive_subtask", "lines_robust_subtask"), 0.3)["verdict"]]
+    assert mine == paper
+
+
+def test_paired_comparison_and_near_singular_summary():
+    a, b = np.array([1.0, 2.0, 3.0, np.nan]), np.array([2.0, 2.0, 1.0, 1.0])
+    pc = study.paired_comparison(a, b, np.array([True, True, True, False]))
+    assert pc["n"] == 3 and pc["median_difference"] == 0.0 and pc["fraction_a_better"] == pytest.approx(1 / 3)
+    assert pc["median_ratio"] == pytest.approx(1.0)
+    t = {"min_singular_value_J": np.array([1e-5, 0.5, 5e-4, 0.2]), "t_near_singular": np.array([3.0, np.inf, 9.0, np.inf]),
+         "status": np.array([2, 0, 0, 0])}
+    s = study.near_singular_summary(t)
+    assert s["fraction"] == 0.5 and s["singular_stop_rate"] == 0.25 and s["t_first_median"] == pytest.approx(6.0)
+
+
+# --- the joint-centring subtask -----------------------------------------------------------------
+
+
+def test_joint_centring_potential_and_psi():
+    robot = load_paper_runs(ROOT / "configs" / "paper")["circle_adaptive"].scenario.plant
+    qc = np.array([0.1, -0.2, 0.3, 0.4])
+    q = jnp.array([0.5, 0.1, -0.2, 0.0])
+    st = JointCentring(qc, weight=2.0)
+    assert float(st.potential(robot, q)) == pytest.approx(0.5 * 2.0 * np.sum((np.asarray(q) - qc) ** 2))
+    np.testing.assert_allclose(null_space_velocity((st,), robot, q), -2.0 * (np.asarray(q) - qc), rtol=1e-14)
+    zero = null_space_velocity((JointCentring(qc, 0.0),), robot, q)
+    assert np.all(np.asarray(zero) == 0.0)
+    with pytest.raises(ValueError, match="weight"):
+        JointCentring(qc, -1.0)
+    with pytest.raises(ValueError, match="vector"):
+        JointCentring(np.zeros((2, 2)))
+
+
+# --- ablation switches: they change the trajectory; neutral = the configured paper run -----------
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {k: with_horizon(v, HORIZON, N_SAVE) for k, v in load_paper_runs(ROOT / "configs" / "paper").items()}
+
+
+def sim(sc, rc):
+    tr = simulate(sc, rc.solver)
+    assert int(tr.status) == 0
+    return tr
+
+
+def with_ctrl(sc, c):
+    return dataclasses.replace(sc, controller=c)
+
+
+EARLY = 0.3  # the force onset in the switch tests (inside the 1 s horizon)
+
+
+@pytest.fixture(scope="module")
+def circle(runs):
+    """The circle family with the study's adaptive and robust controllers; the force at EARLY s."""
+    sc = study.circle_family(runs)
+    ctrls = study.study_controllers(sc.plant)
+    base = {c: with_ctrl(sc, k) for c, k in ctrls.items()}
+    return {"sc": sc, "ctrls": ctrls, "base": base, "traj": {c: sim(s, runs["circle_adaptive"]) for c, s in base.items()},
+            "forced": study.with_force(base["adaptive"], study.paper_force(runs), EARLY)}
+
+
+def close(a, b, tol=1e-6):
+    np.testing.assert_allclose(np.asarray(a.q), np.asarray(b.q), rtol=0, atol=tol)
+
+
+def differ(a, b, tol=1e-6):
+    assert float(np.max(np.abs(np.asarray(a.q) - np.asarray(b.q)))) > tol
+
+
+def test_study_controllers_are_the_configured_ones(runs, circle):
+    for kind, name in (("adaptive", "circle_adaptive"), ("robust", "circle_robust")):
+        mine, cfg = circle["ctrls"][kind], runs[name].scenario.controller
+        for f in ("lam", "ks", "gamma", "rho", "eps", "theta0"):
+            np.testing.assert_array_equal(getattr(mine, f), getattr(cfg, f), err_msg=f"{kind}.{f}")
+        assert mine.feedforward == cfg.feedforward and mine.kind == cfg.kind
+    assert np.all(np.asarray(circle["ctrls"]["adaptive"].adaptation_gains) == 1.0)
+
+
+def test_neutral_circle_equals_paper_runs(runs, circle):
+    """F = 0, centring weight 0, Â = 1 reproduce circle_adaptive / circle_robust."""
+    for kind, name in (("adaptive", "circle_adaptive"), ("robust", "circle_robust")):
+        close(circle["traj"][kind], sim(runs[name].scenario, runs[name]))
+
+
+def test_force_switch(runs, circle):
+    forced = sim(circle["forced"], runs["circle_adaptive"])
+    differ(forced, circle["traj"]["adaptive"])
+    paper = runs["circle_adaptive_disturbed"]
+    paper_sc = eqx.tree_at(lambda s: s.disturbance.onset, paper.scenario, jnp.asarray(EARLY))
+    close(forced, sim(paper_sc, paper))  # the default entry is the configured one
+
+
+def test_entry_switch(runs, circle):
+    forced = sim(circle["forced"], runs["circle_adaptive"])
+    scaled = study.with_entry(circle["forced"], "scaled")
+    assert scaled.disturbance.entry == "scaled" and circle["forced"].disturbance.entry == "physical"
+    differ(sim(scaled, runs["circle_adaptive"]), forced)
+    with pytest.raises(ValueError, match="entry"):
+        study.with_entry(circle["forced"], "nowhere")
+
+
+def test_feedforward_switch(runs, circle):
+    off = with_ctrl(circle["sc"], study.with_feedforward(circle["ctrls"]["adaptive"], False))
+    differ(sim(off, runs["circle_adaptive"]), circle["traj"]["adaptive"])
+    assert circle["ctrls"]["adaptive"].feedforward is True  # the default: eq. (4) holds
+    assert study.with_feedforward(circle["ctrls"]["adaptive"], False).feedforward is False
+
+
+def test_adaptation_law_switch(runs, circle):
+    c = circle["ctrls"]["adaptive"]
+    ahat = study.with_adaptation_gains(c, actuator_gains(circle["sc"].plant))
+    differ(sim(with_ctrl(circle["sc"], ahat), runs["circle_adaptive"]), circle["traj"]["adaptive"])
+    # the default Â = 1 is eq. (8) as printed: the configured controller (adaptation_gains None)
+    printed = sim(runs["circle_adaptive"].scenario, runs["circle_adaptive"])
+    np.testing.assert_allclose(np.asarray(circle["traj"]["adaptive"].theta_hat), np.asarray(printed.theta_hat), atol=1e-7)
+
+
+@pytest.mark.parametrize("kind,kw", [("adaptive", {"lam_scale": 2.0}), ("adaptive", {"ks_scale": 0.5}),
+                                     ("robust", {"rho": 4.0}), ("robust", {"eps": 1.0}), ("robust", {"lam_scale": 0.5})])
+def test_gain_switches(runs, circle, kind, kw):
+    v = study.with_gains(circle["ctrls"][kind], **kw)
+    differ(sim(with_ctrl(circle["sc"], v), runs["circle_adaptive"]), circle["traj"][kind])
+
+
+def test_centring_switch(runs, circle):
+    on = study.with_centring(circle["base"]["adaptive"], 1.0)
+    assert float(on.subtasks[0].weight) == 1.0 and float(circle["sc"].subtasks[0].weight) == 0.0
+    differ(sim(on, runs["circle_adaptive"]), circle["traj"]["adaptive"])
+
+
+def test_lines_family_equals_paper_runs(runs):
+    ctrl = study.study_controllers(runs["lines_adaptive"].scenario.plant)["adaptive"]
+    for on, name in ((True, "lines_adaptive_subtask"), (False, "lines_adaptive")):
+        sc = with_ctrl(study.lines_family(runs, obstacle_subtask=on), ctrl)
+        close(sim(sc, runs[name]), sim(runs[name].scenario, runs[name]))
+
+
+# --- the command, end to end ------------------------------------------------------------------------
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("reproduction_study", ROOT / "experiments" / "reproduction_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["reproduction_study"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_argument_errors():
+    mod = load_script()
+    with pytest.raises(SystemExit):
+        mod.parse_args(["--samples", "4", "--ablation-samples", "8"])
+    a = mod.parse_args(["--quick"])
+    assert a.samples == 4 and a.horizon["circle"] == mod.QUICK["circle"]
+    plan = mod.build_plan(mod.parse_args([]))
+    assert {p.samples for p in plan if p.name.startswith("pm")} == {1000}
+
+
+def strict_json(path):
+    def bad(token):
+        raise AssertionError(f"{path}: non-standard JSON constant {token}")
+
+    return json.loads(Path(path).read_text(), parse_constant=bad)
+
+
+@pytest.mark.slow
+def test_quick_writes_everything(tmp_path, monkeypatch):
+    monkeypatch.setenv("HYRISO_CACHE_DIR", "off")
+    mod = load_script()
+    out = tmp_path / "repro"
+    assert mod.main(["--quick", "--samples", "2", "--chunk", "2", "--out", str(out), "--no-progress"]) == 0
+    md = (out / "REPORT.md").read_text()
+    res = strict_json(out / "results.json")
+    assert "Quick mode" in md and "wall time" in md
+    figs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert set(figs) == set(mod.FIGURES.values())
+    for f in figs:
+        assert (out / f).read_bytes()[:8] == PNG_MAGIC, f
+    for tag in ("nominal", "pm20", "pm50"):
+        assert [c["key"] for c in res["claims"][tag]] == ["a", "b", "c"]
+        for c in res["claims"][tag]:
+            assert c["verdict"] in VERDICTS and f"**{c['verdict']}**" in md
+    for k in ("feedforward", "entry", "adaptation", "robust_bound", "gains", "null_space"):
+        assert k in res["ablations"], k
+    for p in res["parts"]:
+        assert (out / "sweeps" / p["name"] / "summary.json").is_file(), p["name"]
+    assert res["wall_s"] > 0
