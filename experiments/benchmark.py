@@ -136,7 +136,8 @@ def _scipy_solve(rc, rtol, atol):
     return wall, q_end, sol.nfev, sol.status
 
 
-def bench_batch(quick: bool, batch_sizes: list[int], horizon: float, kinds: list[str], loop_n: int, scipy_n: int) -> dict:
+def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, kinds: list[str], loop_n: int,
+                scipy_n: int) -> dict:
     out = {}
     for kind in kinds:
         rc = _circle_run(kind, horizon)
@@ -144,10 +145,12 @@ def bench_batch(quick: bool, batch_sizes: list[int], horizon: float, kinds: list
         model = make_uncertainty(robot, default={"dist": "uniform_rel", "rel": 0.2})
         ctrls = {kind: rc.scenario.controller}
         rows = []
-        for B in batch_sizes:
+        # the horizon is a numeric leaf: a 0.1 s run of the same structure compiles the program
+        short = eqx.tree_at(lambda s: s.t1, rc.scenario, jnp.asarray(0.1, rc.scenario.t1.dtype))
+        for B in batch_sizes[kind]:
             idx = np.arange(B)
             t0 = time.perf_counter()
-            res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx, rc.solver))
+            jax.block_until_ready(batch_metrics(short, ctrls, model, 0, idx, rc.solver))
             first = time.perf_counter() - t0
             t0 = time.perf_counter()
             res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx + B, rc.solver))
@@ -197,25 +200,36 @@ def hj_simulate(rc):
 
 
 def bench_compile_cache(horizon: float) -> dict:
-    """Cold compile, then warm from the persistent cache in a new process."""
+    """Cold compile, then warm from the persistent cache in a new process: a single run
+    (``hyriso run``'s path) and the first chunk of a sweep (B = 16, ``batch_metrics``)."""
     import tempfile
 
     cache = tempfile.mkdtemp(prefix="hyriso_cache_")
     code = (
-        "import time, jax; jax.config.update('jax_enable_x64', True);"
+        "import time; t0 = time.perf_counter(); import sys, jax; jax.config.update('jax_enable_x64', True);"
         f"jax.config.update('jax_compilation_cache_dir', {cache!r});"
         "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0.0);"
         "jax.config.update('jax_persistent_cache_min_entry_size_bytes', 0);"
-        "t0 = time.perf_counter();"
+        "import equinox._errors as E; E.EQX_ON_ERROR = 'nan';"  # as the CLI does (cacheable programs)
         "import numpy as np; from hyriso_jax import config as C; from hyriso_jax.runner import with_horizon, execute;"
+        "from hyriso_jax.batch import batch_metrics; from hyriso_jax.uncertainty import make_uncertainty;"
         f"rc = with_horizon(C.load_run({str(ROOT / 'configs/paper/circle_adaptive.toml')!r}), {horizon}, 11);"
-        "r = execute(rc); print(time.perf_counter() - t0)"
+        "t_imp = time.perf_counter() - t0;"
+        "r = execute(rc); t_run = time.perf_counter() - t0;"
+        "m = make_uncertainty(rc.scenario.plant, default={'dist': 'uniform_rel', 'rel': 0.2});"
+        "t1 = time.perf_counter();"
+        "jax.block_until_ready(batch_metrics(rc.scenario, {'adaptive': rc.scenario.controller}, m, 0, np.arange(16), rc.solver));"
+        "print(t_imp, t_run, time.perf_counter() - t1)"
     )
-    times = []
-    for _ in range(2):
+    rows = []
+    for label in ("cold", "warm"):
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        times.append(float(res.stdout.strip().splitlines()[-1]))
-    return {"cold_s": times[0], "warm_s": times[1], "note": "process start to first result of a short adaptive circle run"}
+        imp, run, sweep = (float(x) for x in res.stdout.strip().splitlines()[-1].split())
+        rows.append({"cache": label, "import_and_load_s": imp, "first_run_result_s": run, "first_sweep_chunk_s": sweep})
+        print(f"  {label}: imports {imp:.1f}s, first run result {run:.1f}s after start, first sweep chunk (B=16) {sweep:.1f}s",
+              flush=True)
+    return {"rows": rows, "horizon_s": horizon,
+            "note": "times from process start (run) and from the call (sweep chunk); the sweep chunk is a second program"}
 
 
 def bench_solvers(quick: bool, horizon: float) -> list[dict]:
@@ -226,9 +240,9 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
         rc = _circle_run(kind, horizon)
         rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, n_save=int(horizon * 100) + 1), rc.source)
         ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
-        cands = [("tsit5", 1e-6, 1e-8), ("dopri5", 1e-6, 1e-8), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-4, 1e-6)]
+        cands = [("tsit5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7)]
         if not quick:
-            cands.append(("kvaerno5", 1e-6, 1e-8))
+            cands += [("dopri5", 1e-6, 1e-8), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6), ("kvaerno5", 1e-6, 1e-8)]
         for solver, rtol, atol in cands:
             cfg = dataclasses.replace(rc.solver, solver=solver, rtol=rtol, atol=atol, max_steps=400_000)
             tr = jax.block_until_ready(simulate(rc.scenario, cfg))
@@ -304,7 +318,7 @@ def write_markdown(path: Path, res: dict) -> None:
             L += [f"## Batch: circle, {kind} ({b['solver']}, rtol {b['rtol']:g}, atol {b['atol']:g}, {b['horizon_s']:g} s)", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
                   f"(tip agreement with the JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
-                  "| B | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile+first [s] |", "|---|---|---|---|---|---|---|---|"]
+                  "| B | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile + 0.1 s run [s] |", "|---|---|---|---|---|---|---|---|"]
             L += [f"| {r['B']} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
                   f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
             L.append("")
@@ -320,7 +334,10 @@ def write_markdown(path: Path, res: dict) -> None:
         L.append("")
     if "compile_cache" in res:
         c = res["compile_cache"]
-        L += ["## Compilation cache", "", f"First result in a new process: cold {c['cold_s']:.1f} s, warm (persistent cache) {c['warm_s']:.1f} s.", ""]
+        L += ["## Compilation cache (new process each row)", "", f"Adaptive circle, {c['horizon_s']:g} s. {c['note']}.", "",
+              "| cache | imports + config [s] | first run result [s] | first sweep chunk (B = 16) [s] |", "|---|---|---|---|"]
+        L += [f"| {r['cache']} | {r['import_and_load_s']:.1f} | {r['first_run_result_s']:.1f} | {r['first_sweep_chunk_s']:.1f} |" for r in c["rows"]]
+        L.append("")
     path.write_text("\n".join(L))
 
 
@@ -330,6 +347,8 @@ def main(argv=None):
     p.add_argument("--sections", default="model,solvers,batch,tuning,compile_cache")
     p.add_argument("--quick", action="store_true", help="tiny sizes and horizons (CI smoke)")
     p.add_argument("--batch-sizes", default="1,16,64,256,1024")
+    p.add_argument("--robust-batch-sizes", default="1,16,64,256",
+                   help="B for the robust controller (its 24 s circle takes ~30 k steps: B = 1024 runs for long)")
     p.add_argument("--horizon", type=float, default=24.0)
     p.add_argument("--controllers", default="adaptive,robust")
     p.add_argument("--loop-samples", type=int, default=4)
@@ -338,7 +357,9 @@ def main(argv=None):
     args = p.parse_args(argv)
     sections = args.sections.split(",")
     horizon = 1.0 if args.quick else args.horizon
-    sizes = [1, 4] if args.quick else [int(x) for x in args.batch_sizes.split(",")]
+    parse = lambda text: [int(x) for x in text.split(",")]  # noqa: E731
+    sizes = {"adaptive": [2], "robust": [2]} if args.quick else {"adaptive": parse(args.batch_sizes),
+                                                                  "robust": parse(args.robust_batch_sizes)}
     res = {"meta": {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
                     "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}}
     out = Path(args.out)
@@ -363,7 +384,7 @@ def main(argv=None):
         save()
     if "tuning" in sections:
         print("tuning:", flush=True)
-        res["tuning"] = bench_tuning(4 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),
+        res["tuning"] = bench_tuning(2 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),
                                      ["none", "4096"] if not args.quick else ["none"])
         save()
     if "compile_cache" in sections:

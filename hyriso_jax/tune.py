@@ -707,7 +707,7 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
              f"Training loss {summary['initial_loss']:.6g} → {summary['best_loss']:.6g} (best step {summary['best_step']}).", "",
              "| gain | initial | tuned |", "|---|---|---|"]
     for k in summary["initial_gains"]:
-        lines.append(f"| {k} | {summary['initial_gains'][k]} | {np.round(summary['best_gains'][k], 6).tolist()} |")
+        lines.append(f"| {k} | {np.round(summary['initial_gains'][k], 6).tolist()} | {np.round(summary['best_gains'][k], 6).tolist()} |")
     lines += ["", "![loss](loss.png)", ""]
     if ev:
         fig = Figure(figsize=(6, 3.4))
@@ -731,9 +731,11 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
             lines.append(f"| {label} | {ev[f'{label}_loss']:.5g} | {t['error']:.5g} | {t['effort']:.5g} | {t['collision']:.5g} | "
                          f"{s['failure_rate']:.3g} | {r['p50']:.4g} | {r['p95']:.4g} |")
         p = ev["paired_rms_error"]
-        lines += ["", f"Tuned better than initial (RMS error, same samples): {p['fraction_tuned_better']:.3g} of {p['n']}; "
-                  f"median difference {p['median_difference_tuned_minus_initial']:.4g} m; by the objective: "
-                  f"{ev['fraction_tuned_better']:.3g}.", "", "![before/after](before_after_ecdf.png)", "",
+        lines += ["", f"Paired on the same held-out samples: the tuned gains have the lower RMS error on "
+                  f"{100 * p['fraction_tuned_better']:.0f} % of the {p['n']} samples that both solved (median difference "
+                  f"{p['median_difference_tuned_minus_initial']:.4g} m) and the lower objective on "
+                  f"{100 * ev['fraction_tuned_better']:.0f} % of all {ev['eval_samples']}.", "",
+                  "![before/after](before_after_ecdf.png)", "",
                   "The evaluation sweeps are in `evaluation/initial` and `evaluation/tuned` "
                   "(`hyriso sweep best_gains.toml --out DIR` repeats the tuned one)."]
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
