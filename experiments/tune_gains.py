@@ -1,5 +1,6 @@
-"""Tune both controllers on the paper's circle (with and without the tip disturbance) and the
-adaptive controller with the obstacle subtask on the line task; summarise before/after.
+"""Tune the adaptive controller on the paper's circle (with and without the tip disturbance) and on
+the line task with the obstacle subtask, and the robust controller on the circle's transient;
+summarise before/after.
 
     python experiments/tune_gains.py [--out tuning] [--only NAME ...] [--steps N]
 
@@ -17,8 +18,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-JOBS = ("circle_adaptive", "circle_adaptive_disturbed", "circle_robust", "circle_robust_disturbed",
-        "lines_adaptive_subtask")
+# The robust controller is tuned on the circle's transient only, and not under the disturbance
+# (which starts at 8 s): on horizons of 8 s and more the reverse-mode gradient through the stiff
+# explicit solve blows up (see configs/tuning/circle_robust.toml and the README).
+JOBS = ("circle_adaptive", "circle_adaptive_disturbed", "circle_robust", "lines_adaptive_subtask")
 
 
 def _fmt(x, spec=".4g"):

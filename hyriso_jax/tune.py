@@ -58,6 +58,7 @@ TUNABLE = {
 }
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
 LOSS_TERMS = ("error", "effort", "collision", "failed")
+GRAD_NORM_WARNING = 1e6  # a larger gradient norm (w.r.t. the unconstrained gains) is reported as suspect
 
 
 class TuneError(ValueError):
@@ -536,7 +537,10 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
         "initial_gains": _plain(gain_values(z0, specs)), "best_gains": _plain(gain_values(best_z, specs)),
         "skipped_steps": int(sum(not math.isfinite(r["loss"]) or not math.isfinite(r["grad_norm"]) for r in meta["history"])),
         "tuning_wall_s": prev + wall,
+        "max_grad_norm": max((r["grad_norm"] for r in meta["history"]), default=math.nan),
     }
+    # the adjoint of a stiff explicit solve can be unstable on long horizons: say so loudly
+    summary["gradient_suspect"] = bool(not summary["max_grad_norm"] < GRAD_NORM_WARNING)
     # the nominal plant's loss terms under the tuned gains (what `hyriso run best_gains.toml` gives)
     summary["nominal_terms"] = _nominal_terms(problem, best_z)
     best_sc = apply_gains(problem.nominal, best_z, specs)
@@ -705,6 +709,9 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
              f"{summary['skipped_steps']} skipped (non-finite), {summary['tuning_wall_s']:.1f} s of compute; "
              f"training batch: {cfg.samples} samples of seed {int(cfg.problem.seed)}.", "",
              f"Training loss {summary['initial_loss']:.6g} → {summary['best_loss']:.6g} (best step {summary['best_step']}).", "",
+             *([f"**Warning:** the gradient norm reached {summary['max_grad_norm']:.3g}: the reverse-mode gradient "
+                "through the solve is probably unstable (a stiff loop under an explicit solver on a long horizon); "
+                "check it against finite differences or shorten the horizon.", ""] if summary["gradient_suspect"] else []),
              "| gain | initial | tuned |", "|---|---|---|"]
     for k in summary["initial_gains"]:
         lines.append(f"| {k} | {np.round(summary['initial_gains'][k], 6).tolist()} | {np.round(summary['best_gains'][k], 6).tolist()} |")

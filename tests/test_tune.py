@@ -274,3 +274,9 @@ def test_cli_refuses_a_bad_config_before_writing(tmp_path, capsys):
     assert cli.main(["tune", str(path), "--out", str(tmp_path / "out")]) == 2
     assert "unknown gain 'lamda'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_summary_flags_no_suspect_gradient_on_a_sane_problem(full_run):
+    _, s = full_run
+    assert np.isfinite(s["max_grad_norm"]) and s["max_grad_norm"] < T.GRAD_NORM_WARNING
+    assert s["gradient_suspect"] is False
