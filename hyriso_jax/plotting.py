@@ -96,3 +96,19 @@ def save_error_figure(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return path
+
+
+def save_ecdf(path: Path, series: Mapping[str, np.ndarray], xlabel: str) -> None:
+    """Empirical CDFs of one or more samples (log x axis), one line per ``series`` entry."""
+    fig = Figure(figsize=(6, 3.6))
+    ax = fig.add_subplot()
+    for label, x in series.items():
+        x = np.sort(np.asarray(x, dtype=float))
+        ax.step(x, np.arange(1, x.size + 1) / max(x.size, 1), where="post", label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of samples")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

@@ -228,22 +228,13 @@ def write_report(out: Path, summary: dict) -> None:
     ``report.md`` embedding them."""
     from matplotlib.figure import Figure
 
+    from .plotting import save_ecdf
+
     out = Path(out)
     r = load_results(out)
     names = list(summary["controllers"])
-    fig = Figure(figsize=(6, 3.6))
-    ax = fig.add_subplot()
-    for c in names:
-        ok = r[f"{c}/status"] == 0
-        x = np.sort(r[f"{c}/rms_error"][ok])
-        ax.step(x, np.arange(1, x.size + 1) / max(x.size, 1), where="post", label=c)
-    ax.set_xscale("log")
-    ax.set_xlabel("RMS tracking error [m]")
-    ax.set_ylabel("fraction of samples")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "ecdf_rms_error.png", dpi=110)
+    save_ecdf(out / "ecdf_rms_error.png", {c: r[f"{c}/rms_error"][r[f"{c}/status"] == 0] for c in names},
+              "RMS tracking error [m]")
     pnames = json.loads((out / "manifest.json").read_text())["parameter_names"]
     fig = Figure(figsize=(4 * 3, 3.2 * len(names)))
     for row, c in enumerate(names):

@@ -595,8 +595,7 @@ def _toml_value(v) -> str:
     if isinstance(v, dict):
         return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(x) for x in np.asarray(v).tolist()) + "]" if not isinstance(v, (list, tuple)) \
-            else "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(_toml_value(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)) + "]"
     v = float(v)
     return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
 
@@ -690,6 +689,7 @@ def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[st
 def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]) -> None:
     from matplotlib.figure import Figure
 
+    from .plotting import save_ecdf
     from .runner import atomic_write_text
 
     fig = Figure(figsize=(6, 3.4))
@@ -717,18 +717,7 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
         lines.append(f"| {k} | {np.round(summary['initial_gains'][k], 6).tolist()} | {np.round(summary['best_gains'][k], 6).tolist()} |")
     lines += ["", "![loss](loss.png)", ""]
     if ev:
-        fig = Figure(figsize=(6, 3.4))
-        ax = fig.add_subplot()
-        for label, x in ev.pop("_ecdf").items():
-            x = np.asarray(x)
-            ax.step(x, np.arange(1, x.size + 1) / max(x.size, 1), where="post", label=label)
-        ax.set_xscale("log")
-        ax.set_xlabel("RMS tracking error [m] (held-out samples)")
-        ax.set_ylabel("fraction of samples")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / "before_after_ecdf.png", dpi=110)
+        save_ecdf(out / "before_after_ecdf.png", ev.pop("_ecdf"), "RMS tracking error [m] (held-out samples)")
         lines += [f"## Held-out evaluation ({ev['eval_samples']} samples, seed {ev['eval_seed']})", "",
                   "| | loss | error term | effort term | collision term | failure rate | RMS error p50 | p95 |",
                   "|---|---|---|---|---|---|---|---|"]
