@@ -1,8 +1,9 @@
 """Benchmarks of hyriso_jax (results to JSON + Markdown; never a timed unit test).
 
 Sections:
-  model  — jitted M, C·v, Y₂ and forward dynamics of the paper robot: compile time, one call,
-           and per state vmapped over 1024 states.
+  model  — jitted M, C·v, Y₂, forward dynamics and the closed-loop right-hand side (circle,
+           each controller) of the paper robot: compile time, one call, and per state vmapped
+           over 1024 states (and plants).
   batch  — the paper's circle scenario under each controller: wall time and samples/s for a
            range of batch sizes B (one jit-compiled vmapped call), the same samples as a Python
            loop of single solves, SciPy solve_ivp(LSODA) on the same model through jitted
@@ -82,6 +83,18 @@ def bench_model(quick: bool) -> list[dict]:
         "forward dynamics": (lambda r, q, qd, v, a: dyn.forward_dynamics(r, q, qd, v)),
     }
     rows = []
+    from hyriso_jax.simulation import _state0, vector_field
+
+    for kind in ("adaptive", "robust"):  # the closed loop on 1024 states of 1024 perturbed plants
+        sc = hconfig.load_run(ROOT / "configs" / "paper" / f"circle_{kind}.toml").scenario
+        arrays, static = eqx.partition(sc, eqx.is_array)
+        y = _state0(sc)
+
+        def rhs(r, q, qd, v, a, arrays=arrays, static=static, y=y):
+            sc_ = eqx.combine(jax.tree.map(lambda x: x * (1.0 + 0.01 * q[0]), arrays), static)
+            return vector_field(10.0 + a[0], {**y, "q": sc_.q0 + 0.1 * q, "qd": qd}, sc_)
+
+        fns[f"closed-loop RHS ({kind})"] = rhs
     for name, f in fns.items():
         one = jax.jit(f)
         t0 = time.perf_counter()
@@ -304,7 +317,10 @@ def bench_tuning(B: int, horizon: float, checkpoints: list[str]) -> list[dict]:
 
 def write_markdown(path: Path, res: dict) -> None:
     L = [f"# hyriso_jax benchmark ({res['meta']['date']}, {res['meta']['machine']})", ""]
-    L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within this one run.", ""]
+    L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within one run (one section).", ""]
+    dated = {k: m["date"] for k, m in res.get("section_meta", {}).items() if m.get("date") != res["meta"]["date"]}
+    if dated:
+        L += ["Sections kept from earlier runs: " + ", ".join(f"{k} ({d})" for k, d in sorted(dated.items())) + ".", ""]
     if "model" in res:
         L += ["## Model (paper 2R2S robot)", "", "| function | compile [s] | one jitted call [µs] | vmapped ×1024 [µs/state] |", "|---|---|---|---|"]
         L += [f"| {r['function']} | {r['compile_s']:.2f} | {r['one_call_us']:.1f} | {r['vmap1024_per_state_us']:.3f} |" for r in res["model"]]
@@ -341,10 +357,14 @@ def write_markdown(path: Path, res: dict) -> None:
     path.write_text("\n".join(L))
 
 
+ALL_SECTIONS = ("model", "solvers", "batch", "tuning", "compile_cache")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="benchmarks", help="folder for benchmark.json and benchmark.md")
-    p.add_argument("--sections", default="model,solvers,batch,tuning,compile_cache")
+    p.add_argument("--sections", default=",".join(ALL_SECTIONS))
+    p.add_argument("--fresh", action="store_true", help="drop the sections of an earlier benchmark.json that are not run now")
     p.add_argument("--quick", action="store_true", help="tiny sizes and horizons (CI smoke)")
     p.add_argument("--batch-sizes", default="1,16,64,256,1024")
     p.add_argument("--robust-batch-sizes", default="1,16,64,256",
@@ -356,16 +376,31 @@ def main(argv=None):
     p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
+    unknown = sorted(set(sections) - set(ALL_SECTIONS))
+    if unknown:
+        p.error(f"--sections: unknown {unknown}; allowed: {list(ALL_SECTIONS)}")
     horizon = 1.0 if args.quick else args.horizon
     parse = lambda text: [int(x) for x in text.split(",")]  # noqa: E731
     sizes = {"adaptive": [2], "robust": [2]} if args.quick else {"adaptive": parse(args.batch_sizes),
                                                                   "robust": parse(args.robust_batch_sizes)}
-    res = {"meta": {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-                    "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}}
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    res = {"meta": meta, "section_meta": {}}
+    old = out / "benchmark.json"
+    if old.exists() and not args.fresh:  # sections not run now are kept, each with the date of its run
+        prev = json.loads(old.read_text())
+        if prev.get("meta", {}).get("quick") == args.quick:
+            for name in ALL_SECTIONS:
+                if name in prev and name not in sections:
+                    res[name] = prev[name]
+                    res["section_meta"][name] = prev.get("section_meta", {}).get(name, prev["meta"])
 
     def save():
+        for name in sections:
+            if name in res:
+                res["section_meta"].setdefault(name, meta)
         (out / "benchmark.json").write_text(json.dumps(res, indent=2))
         write_markdown(out / "benchmark.md", res)
 

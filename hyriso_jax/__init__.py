@@ -16,7 +16,9 @@ from .robot import (
 )
 from .kinematics import (
     BodyKinematics,
+    ChainKinematics,
     body_kinematics,
+    chain_kinematics,
     body_points,
     chord_factor,
     link_frames,
@@ -37,10 +39,11 @@ from .dynamics import (
     inverse_dynamics,
     kinetic_energy,
     mass_matrix,
+    parameter_forces,
     potential_energy,
     stiffness_matrix,
 )
-from .parameters import parameter_forces, regressor, theta, theta_names
+from .parameters import regressor, theta, theta_names
 from .references import Circle, Reference, SetPoint, Waypoints, paper_circle, paper_lines
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 from .disturbances import ForceFunction, StepForce, TipForce

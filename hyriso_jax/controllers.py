@@ -23,7 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .kinematics import tip_jacobian, tip_position
+from . import _unrolled as _u
+from .kinematics import ChainKinematics, chain_kinematics, point_jacobian, point_position
 from .references import Reference, reference_velocity
 from .robot import Robot
 from .subtasks import Subtask, null_space_velocity
@@ -140,17 +141,24 @@ def paper_controller(kind: str, robot: Robot, **overrides) -> Controller:
 
 def damped_pinv(J: Float[Array, "2 n"], threshold, max_damping):
     """``(J⁺, σ_min(J), μ²)``: ``J⁺ = Jᵀ(JJᵀ + μ²I)⁻¹`` with the variable damping above."""
-    G = J @ J.T
-    a, b, c = G[0, 0], G[0, 1], G[1, 1]
+    n = J.shape[-1]
+    Jp, smin, mu2 = damped_pinv_unrolled([[J[c, j] for j in range(n)] for c in range(2)], threshold, max_damping)
+    return _u.stack(Jp, J[0, 0]), smin, mu2
+
+
+def damped_pinv_unrolled(J: list, threshold, max_damping):
+    """:func:`damped_pinv` on ``[2][n]`` scalars; J⁺ as ``[n][2]`` scalars."""
+    a, b, c = _u.dot(J[0], J[0]), _u.dot(J[0], J[1]), _u.dot(J[1], J[1])  # G = J Jᵀ
     half_gap = jnp.sqrt(jnp.maximum(0.25 * (a - c) ** 2 + b * b, 1e-300))
     lam_min = jnp.maximum(0.5 * (a + c) - half_gap, 0.0)
     smin = jnp.sqrt(jnp.maximum(lam_min, 1e-300))
     safe_thr = jnp.where(threshold > 0, threshold, 1.0)
     mu2 = jnp.where(smin < threshold, max_damping**2 * (1.0 - (smin / safe_thr) ** 2), 0.0)
     a, c = a + mu2, c + mu2
-    det = a * c - b * b
-    Ginv = jnp.stack([jnp.stack([c, -b]), jnp.stack([-b, a])]) / det
-    return J.T @ Ginv, smin, mu2
+    inv_det = 1.0 / (a * c - b * b)
+    g00, g01, g11 = c * inv_det, -b * inv_det, a * inv_det  # (JJᵀ + μ²I)⁻¹
+    Jp = [[J[0][j] * g00 + J[1][j] * g01, J[0][j] * g01 + J[1][j] * g11] for j in range(len(J[0]))]
+    return Jp, smin, mu2
 
 
 class ReferenceSignals(NamedTuple):
@@ -166,6 +174,44 @@ class ReferenceSignals(NamedTuple):
     damping: Float[Array, ""]
 
 
+def reference_signals_unrolled(ctrl: Controller, robot: Robot, reference: Reference, subtasks: tuple[Subtask, ...],
+                               t, q, qd, ck: ChainKinematics) -> ReferenceSignals:
+    """:func:`reference_signals` from the chain kinematics ``ck`` at (q, q̇); ``v``, ``a``, ``x``,
+    ``xd``, ``e`` as lists of scalars and ``J`` as ``[2][n]``.
+
+    v depends on q through the tip x(q), J(q) (and ψ(q)), whose time derivatives along q̇ are
+    ẋ = J q̇ and J̇ (in ``ck``): ``a = dv/dt`` is one ``jax.jvp`` of v in (t, x, J, q) along
+    (1, ẋ, J̇, q̇), the kinematics computed once.
+    """
+    n = robot.n_vars
+    ones = np.ones(robot.structure.n_links)
+    fill = lambda z: jnp.zeros((), q.dtype) if _u.is_zero(z) else z  # noqa: E731  (jvp needs arrays)
+    x = [fill(z) for z in point_position(ck, ones)]
+    J = [[fill(z) for z in row] for row in point_jacobian(ck, ones)]
+    Jdot = [[fill(z) for z in row] for row in point_jacobian(ck, ones, "Jdot")]
+    qdl = _u.unstack(qd)
+    xdot = [_u.dot(J[c], qdl) for c in range(2)]
+    lam = [[ctrl.lam[c, d] for d in range(2)] for c in range(2)]
+
+    def v_fn(t_, x_, J_, q_):
+        xd, xd_dot = reference_velocity(reference, t_)
+        e = [x_[c] - xd[c] for c in range(2)]
+        Jp, smin, mu2 = damped_pinv_unrolled(J_, ctrl.pinv_threshold, ctrl.pinv_max_damping)
+        task = [-(lam[c][0] * e[0] + lam[c][1] * e[1]) for c in range(2)]
+        if ctrl.feedforward:
+            task = [task[c] + xd_dot[c] for c in range(2)]
+        v = [_u.dot(Jp[j], task) for j in range(n)]
+        if subtasks:
+            psi = _u.unstack(null_space_velocity(subtasks, robot, q_))
+            Jpsi = [_u.dot(J_[c], psi) for c in range(2)]
+            v = [v[j] + psi[j] - _u.dot(Jp[j], Jpsi) for j in range(n)]  # (I − J⁺J) ψ
+        return v, ([xd[0], xd[1]], e, smin, mu2)
+
+    (v, aux), (a, _) = jax.jvp(v_fn, (t, x, J, q), (jnp.ones_like(t), xdot, Jdot, qd))
+    xd, e, smin, mu2 = aux
+    return ReferenceSignals(v, a, x, xd, e, J, smin, mu2)
+
+
 def reference_signals(
     ctrl: Controller,
     robot: Robot,
@@ -175,25 +221,10 @@ def reference_signals(
     q: Float[Array, " n"],
     qd: Float[Array, " n"],
 ) -> ReferenceSignals:
-    """v(t, q) and a = dv/dt along the trajectory (one ``jax.jvp`` in (t, q) along (1, q̇))."""
-
-    def v_fn(t_, q_):
-        x = tip_position(robot, q_)
-        J = tip_jacobian(robot, q_)
-        xd, xd_dot = reference_velocity(reference, t_)
-        e = x - xd
-        Jp, smin, mu2 = damped_pinv(J, ctrl.pinv_threshold, ctrl.pinv_max_damping)
-        task = -ctrl.lam @ e
-        if ctrl.feedforward:
-            task = task + xd_dot
-        v = Jp @ task
-        if subtasks:
-            psi = null_space_velocity(subtasks, robot, q_)
-            v = v + psi - Jp @ (J @ psi)  # (I − J⁺J) ψ
-        return v, (x, xd, e, J, smin, mu2)
-
-    (v, aux), (a, _) = jax.jvp(v_fn, (t, q), (jnp.ones_like(t), qd))
-    return ReferenceSignals(v, a, *aux)
+    """v(t, q) and a = dv/dt along the trajectory (one ``jax.jvp`` along (1, q̇); arrays)."""
+    rs = reference_signals_unrolled(ctrl, robot, reference, subtasks, t, q, qd, chain_kinematics(robot, q, qd))
+    like = q[0]
+    return ReferenceSignals(*(_u.stack(f, like) for f in rs[:6]), rs.sigma_min, rs.damping)
 
 
 # --- control laws -----------------------------------------------------------------------------
@@ -206,19 +237,22 @@ def robust_term(ctrl: Controller, w: Float[Array, " beta"]) -> Float[Array, " be
     return jnp.where(nw > ctrl.eps, -ctrl.rho * w / safe, -(ctrl.rho / ctrl.eps) * w)
 
 
-def theta_estimate(ctrl: Controller, theta_true, theta_hat_state, Y, s):
-    """Θ̂ used in eq. (6) for each controller kind."""
+def theta_estimate(ctrl: Controller, theta_true, theta_hat_state, w):
+    """Θ̂ used in eq. (6) for each controller kind (w = Y₂ᵀ s, used by the robust law)."""
     if ctrl.kind == "adaptive":
         return theta_hat_state
     if ctrl.kind == "exact":
         return theta_true
     if ctrl.kind == "nominal":
         return ctrl.theta0
-    return ctrl.theta0 + robust_term(ctrl, Y.T @ s)  # eq. (9)
+    return ctrl.theta0 + robust_term(ctrl, w)  # eq. (9)
 
 
-def adaptation_rate(ctrl: Controller, Y, s):
-    """Θ̂̇ = −Γ Y₂ᵀ s (eq. 8), or −Γ Y₂ᵀ Â s with ``adaptation_gains``."""
-    if ctrl.adaptation_gains is not None:
-        s = ctrl.adaptation_gains * s
-    return -ctrl.gamma @ (Y.T @ s)
+def adaptation_input(ctrl: Controller, s):
+    """What the adaptation law projects on Y₂ᵀ: s (eq. 8), or Â s with ``adaptation_gains``."""
+    return s if ctrl.adaptation_gains is None else ctrl.adaptation_gains * s
+
+
+def adaptation_rate(ctrl: Controller, w):
+    """Θ̂̇ = −Γ w with w = Y₂ᵀ ``adaptation_input(s)``: −Γ Y₂ᵀ s (eq. 8) or −Γ Y₂ᵀ Â s."""
+    return -jnp.sum(ctrl.gamma * w, axis=-1)

@@ -1,15 +1,16 @@
 """Lagrangian dynamics ``M q̈ + C q̇ + D q̇ + K q + G = A p (+ Jᵀ F)`` (eq. 1).
 
 Every mass is a point x_b(q) or a rigid rotation φ_b(q) (linear in q), so with the per-body
-Jacobians J_b of :func:`~hyriso_jax.kinematics.body_kinematics`:
+Jacobians J_b (static combinations of the per-link ones of :func:`~hyriso_jax.kinematics.chain_kinematics`):
 
 * ``M = Σ m_b J_bᵀ J_b + Σ I_b j_bᵀ j_b`` (the Hessian of T in q̇),
 * ``C(q, q̇) = Σ m_b J_bᵀ J̇_b``, the Christoffel-symbol form (``Ṁ − 2C`` is skew-symmetric);
   rotations about linear angles add none,
 * ``G = −Σ m_b J_bᵀ g``.
 
-The tests check these against the plain autodiff definitions (Hessian of T, Christoffel symbols
-of M) and against an independent symbolic derivation.
+The ``*_unrolled`` functions work on lists of scalars (``hyriso_jax._unrolled``; what the closed
+loop uses), the others return arrays.  The tests check these against the plain autodiff
+definitions (Hessian of T, Christoffel symbols of M) and against an independent symbolic derivation.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .kinematics import BodyKinematics, body_angles, body_kinematics, body_points, tip_jacobian
+from . import _unrolled as _u
+from .kinematics import ChainKinematics, body_angles, body_kinematics, body_points, chain_kinematics, link_accelerations, point_jacobian, tip_jacobian
 from .robot import Robot
 
 
@@ -94,38 +96,79 @@ def potential_energy(robot: Robot, q: Float[Array, " n"]) -> Float[Array, ""]:
 
 
 # --- matrices from the per-body structure ------------------------------------------------------
+# Unrolled into scalars (``hyriso_jax._unrolled``): under vmap every entry is one (B,) vector.
 
 
-# Small contractions are written as broadcast multiply-sums: XLA fuses them into one loop, while
-# its CPU dot/einsum path costs microseconds per call at these sizes (and more under vmap).
+def _body_accelerations(robot: Robot, link_acc: list) -> list:
+    """Per point body ``[2]``: Σ_i w_bi (link acceleration)_i − g."""
+    g = [robot.gravity[0], robot.gravity[1]]
+    return [[_u.add(_u.lin(w, [la[c] for la in link_acc]), -g[c]) for c in range(2)] for w in robot.structure.body_weights]
 
 
-def _JtJ(w, J):
-    """Σ_b w_b J_bᵀ J_b for J of shape (nb, 2, n) (or (nb, n) rows)."""
-    if J.ndim == 2:
-        return jnp.sum(w[:, None, None] * J[:, :, None] * J[:, None, :], axis=0)
-    return jnp.sum(w[:, None, None, None] * J[:, :, :, None] * J[:, :, None, :], axis=(0, 1))
+def mass_matrix_unrolled(robot: Robot, ck: ChainKinematics) -> list:
+    """``[n][n]`` scalars: M = Σ m_b J_bᵀ J_b + Σ I_b j_bᵀ j_b (symmetric; entries shared)."""
+    s = robot.structure
+    n = s.n_vars
+    Bphi = s.chain_matrices[0]
+    bodies = [(robot.values[k], point_jacobian(ck, w)) for (_, _, k), w in zip(s.point_bodies, s.body_weights)]
+    M = [[_u.ZERO] * n for _ in range(n)]
+    for j in range(n):
+        for k in range(j, n):
+            terms = [_u.mul(m, _u.add(*(_u.mul(J[c][j], J[c][k]) for c in range(2)))) for m, J in bodies]
+            terms += [_u.mul(float(Bphi[i, j] * Bphi[i, k]), robot.values[kk]) for i, kk in s.rotation_bodies]
+            M[j][k] = M[k][j] = _u.add(*terms)
+    return M
 
 
-def _Jt_f(w, J, f):
-    """Σ_b w_b J_bᵀ f_b for J (nb, 2, n) and f (nb, 2)."""
-    return jnp.sum((w[:, None] * f)[:, :, None] * J, axis=(0, 1))
+def parameter_forces_unrolled(robot: Robot, ck: ChainKinematics, q: list, v: list | None, a: list | None) -> list:
+    """``[n][n_params]``: W with ``W φ = M a + C(q, q̇) v + D v + K q + G`` (unscaled; one column
+    per physical parameter: the generalized force of its body per unit of the parameter).
+
+    Point mass b: ``J_bᵀ(J_b a + J̇_b v − g)``; inertia: ``j_bᵀ j_b a``; damping / stiffness: v / q
+    on the bending row.  ``ck`` holds the chain at (q, q̇) (q̇ enters C only through ``J̇``);
+    ``a = None`` or ``v = None`` drop those terms.
+    """
+    s = robot.structure
+    n, n_params = s.n_vars, len(s.param_names)
+    Bphi = s.chain_matrices[0]
+    W = [[_u.ZERO] * n_params for _ in range(n)]
+    acc = _body_accelerations(robot, link_accelerations(ck, v, a))
+    for (_, _, k), w, ab in zip(s.point_bodies, s.body_weights, acc):
+        J = point_jacobian(ck, w)
+        for j in range(n):
+            W[j][k] = _u.add(W[j][k], _u.mul(J[0][j], ab[0]), _u.mul(J[1][j], ab[1]))
+    if a is not None:
+        for i, k in s.rotation_bodies:
+            ra = _u.lin(Bphi[i], a)
+            for j in range(n):
+                W[j][k] = _u.add(W[j][k], _u.mul(float(Bphi[i, j]), ra))
+    for i in range(s.n_links):
+        bv = s.bend_var[i]
+        if s.damping_idx[i] >= 0 and v is not None:
+            W[bv][s.damping_idx[i]] = _u.add(W[bv][s.damping_idx[i]], v[bv])
+        if s.stiffness_idx[i] >= 0:
+            W[bv][s.stiffness_idx[i]] = _u.add(W[bv][s.stiffness_idx[i]], q[bv])
+    return W
 
 
-def _J_v(J, v):
-    """J_b v for every body: (nb, 2, n), (n,) -> (nb, 2)."""
-    return jnp.sum(J * v, axis=-1)
+def bias_unrolled(robot: Robot, ck: ChainKinematics, q: list, qd: list) -> list:
+    """``[n]``: C(q, q̇) q̇ + D q̇ + K q + G (= W(q, q̇, q̇, 0) φ)."""
+    W = parameter_forces_unrolled(robot, ck, q, qd, None)
+    phi = _u.unstack(robot.values)
+    return [_u.dot(row, phi) for row in W]
 
 
-def _mass_matrix_from(robot: Robot, bk: BodyKinematics) -> Float[Array, "n n"]:
-    m, inertia = _masses(robot)
-    return _JtJ(m, bk.J) + _JtJ(inertia, bk.Jr)
+def parameter_forces(
+    robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"], a: Float[Array, " n"]
+) -> Float[Array, "n n_params"]:
+    """W(q, q̇, v, a) of :func:`parameter_forces_unrolled` as an ``(n, n_params)`` array."""
+    ck = chain_kinematics(robot, q, qd)
+    return _u.stack(parameter_forces_unrolled(robot, ck, _u.unstack(q), _u.unstack(v), _u.unstack(a)), q[0])
 
 
 def mass_matrix(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "n n"]:
     """M(q), symmetric positive definite."""
-    bk = body_kinematics(robot, q, jnp.zeros_like(q))
-    return _mass_matrix_from(robot, bk)
+    return _u.stack(mass_matrix_unrolled(robot, chain_kinematics(robot, q)), q[0])
 
 
 def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> Float[Array, "n n"]:
@@ -139,33 +182,21 @@ def gravity_vector(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " n"]:
     """G(q) = ∂U_g/∂q = −Σ m_b J_bᵀ g."""
     m, _ = _masses(robot)
     bk = body_kinematics(robot, q, jnp.zeros_like(q))
-    return -_Jt_f(m, bk.J, jnp.broadcast_to(robot.gravity, bk.x.shape))
+    return -jnp.sum((m[:, None] * jnp.broadcast_to(robot.gravity, bk.x.shape))[:, :, None] * bk.J, axis=(0, 1))
 
 
-def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"], bk: BodyKinematics | None = None):
-    """``(M, C q̇ + D q̇ + K q + G)`` at (q, q̇): the mass matrix and the bias force.
-
-    ``bk`` may be passed when the caller already has the body kinematics at (q, q̇).
-    """
-    if bk is None:
-        bk = body_kinematics(robot, q, qd)
-    m, _ = _masses(robot)
-    M = _mass_matrix_from(robot, bk)
-    acc = _J_v(bk.Jdot, qd) - robot.gravity  # ∂²x_b[q̇, q̇] − g
-    bias = _Jt_f(m, bk.J, acc)
-    bias = bias + damping_diagonal(robot) * qd + stiffness_diagonal(robot) * q
-    return M, bias
+def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]):
+    """``(M, C q̇ + D q̇ + K q + G)`` at (q, q̇): the mass matrix and the bias force."""
+    ck = chain_kinematics(robot, q, qd)
+    ql, qdl = _u.unstack(q), _u.unstack(qd)
+    return _u.stack(mass_matrix_unrolled(robot, ck), q[0]), _u.stack(bias_unrolled(robot, ck, ql, qdl), q[0])
 
 
 def inverse_dynamics(
     robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"], a: Float[Array, " n"]
 ) -> Float[Array, " n"]:
-    """M a + C(q, q̇) v + D v + K q + G (physical, unscaled)."""
-    m, inertia = _masses(robot)
-    bk = body_kinematics(robot, q, qd)
-    acc = _J_v(bk.J, a) + _J_v(bk.Jdot, v) - robot.gravity
-    out = _Jt_f(m, bk.J, acc) + jnp.sum((inertia * jnp.sum(bk.Jr * a, -1))[:, None] * bk.Jr, 0)
-    return out + damping_diagonal(robot) * v + stiffness_diagonal(robot) * q
+    """M a + C(q, q̇) v + D v + K q + G (physical, unscaled) = W(q, q̇, v, a) φ."""
+    return parameter_forces(robot, q, qd, v, a) @ robot.values
 
 
 def forward_dynamics(
@@ -189,24 +220,31 @@ _UNROLL_MAX = 12  # up to this size the Cholesky solve is unrolled into scalar a
 def solve_spd(M: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:
     """Solve M x = b for a symmetric positive definite M (Cholesky).
 
-    Small systems (the mass matrices here) use an unrolled Cholesky of fused element-wise
-    operations: under ``vmap`` this is one loop over the batch instead of a LAPACK call per
-    member.  A non-positive pivot gives NaN (caught by the solve's terminal event).
+    Small systems (the mass matrices here) use the unrolled Cholesky of :func:`solve_spd_unrolled`:
+    under ``vmap`` this is one loop over the batch instead of a LAPACK call per member.
     """
     n = M.shape[-1]
     if n > _UNROLL_MAX:
         return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M), b)
+    Ml = [[M[i, j] for j in range(n)] for i in range(n)]
+    return jnp.stack(solve_spd_unrolled(Ml, _u.unstack(b)))
+
+
+def solve_spd_unrolled(M: list, b: list) -> list:
+    """``[n]``: x with M x = b for ``[n][n]`` scalars M (SPD; lower triangle read), by an unrolled
+    Cholesky of fused element-wise operations.  A non-positive pivot gives NaN (caught by the
+    solve's terminal event)."""
+    n = len(b)
     L = [[None] * n for _ in range(n)]
     for j in range(n):
-        d = M[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), jnp.zeros((), M.dtype))
-        L[j][j] = jnp.sqrt(d)
+        L[j][j] = jnp.sqrt(_u.sub(M[j][j], *(_u.mul(L[j][k], L[j][k]) for k in range(j))))
         inv = 1.0 / L[j][j]
         for i in range(j + 1, n):
-            L[i][j] = (M[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros((), M.dtype))) * inv
+            L[i][j] = _u.mul(_u.sub(M[i][j], *(_u.mul(L[i][k], L[j][k]) for k in range(j))), inv)
     y = [None] * n
     for i in range(n):  # L y = b
-        y[i] = (b[i] - sum((L[i][k] * y[k] for k in range(i)), jnp.zeros((), M.dtype))) / L[i][i]
+        y[i] = _u.sub(b[i], *(_u.mul(L[i][k], y[k]) for k in range(i))) / L[i][i]
     x = [None] * n
     for i in reversed(range(n)):  # Lᵀ x = y
-        x[i] = (y[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), jnp.zeros((), M.dtype))) / L[i][i]
-    return jnp.stack(x)
+        x[i] = _u.sub(y[i], *(_u.mul(L[k][i], x[k]) for k in range(i + 1, n))) / L[i][i]
+    return x

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _unrolled as _u
 from .robot import Robot
 
 _SERIES_BELOW = 0.1  # |x| below which S(x) uses its Taylor series (truncation error < 1e-20)
@@ -28,7 +29,7 @@ def chord_factor(x: Float[Array, "..."]) -> Float[Array, "..."]:
     # 1 - x²/24 + x⁴/1920 - x⁶/322560 + x⁸/92897280  (sin(y)/y with y = x/2)
     series = 1.0 + x2 * (-1.0 / 24 + x2 * (1.0 / 1920 + x2 * (-1.0 / 322560 + x2 * (1.0 / 92897280))))
     safe = jnp.where(small, 1.0, x)  # double-where: no 0/0 in the unused branch's derivative
-    direct = jnp.sin(safe / 2) / (safe / 2)
+    direct = _u.sincos(safe / 2)[0] / (safe / 2)
     return jnp.where(small, series, direct)
 
 
@@ -107,8 +108,9 @@ def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
 
 
 def tip_jacobian(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "2 n"]:
-    """J(q) = ∂h/∂q (forward-mode autodiff)."""
-    return jax.jacfwd(tip_position, argnums=1)(robot, q)
+    """J(q) = ∂h/∂q (forward-mode autodiff, per link; see :func:`chain_kinematics`)."""
+    ck = chain_kinematics(robot, q)
+    return _u.stack(point_jacobian(ck, np.ones(robot.structure.n_links)), q[0])
 
 
 def body_points(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "nb 2"]:
@@ -131,6 +133,103 @@ def body_angles(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " nr"]:
     return _matvec(Bphi, q)
 
 
+# --- the chain's derivatives, per link ---------------------------------------------------------
+
+
+class ChainKinematics(NamedTuple):
+    """Per-link kinematics at (q, q̇), unrolled into scalars (see ``hyriso_jax._unrolled``).
+
+    A link's chord vector ``seg_i = g_i(φ_i, θ_i)`` depends on q only through its base orientation
+    φ_i = Bφ_i·q and bending θ_i = Bθ_i·q (static linear maps, ``structure.chain_matrices``), so
+    ``∂seg_i/∂q_j = Bφ_ij ∂g_i/∂φ + Bθ_ij ∂g_i/∂θ``.  The partials of the two-argument g_i and
+    their time derivatives along q̇ come from nested ``jax.jvp`` s of g_i alone, and every point
+    x = Σ_i w_i seg_i of the chain is a static combination: the whole model's derivatives cost a
+    few scalar operations per link.
+
+    ``seg[i][c]``, ``J[i][c][j]`` = ∂seg_i,c/∂q_j and ``Jdot[i][c][j]`` (its time derivative along
+    q̇; all ``ZERO`` when q̇ was not given); structural zeros are ``ZERO``.
+    """
+
+    seg: list
+    J: list
+    Jdot: list
+
+
+def _segment_fn(L, soft: bool):
+    if soft:
+        def g(phi, th):
+            ell = L * chord_factor(th)
+            sn, cs = _u.sincos(phi + 0.5 * th)
+            return ell * sn, ell * cs
+    else:
+        def g(phi):
+            sn, cs = _u.sincos(phi)
+            return L * sn, L * cs
+    return g
+
+
+def _scalar(x, like):
+    return jnp.zeros((), like.dtype) if _u.is_zero(x) else x
+
+
+def _as_list(x):
+    return _u.unstack(x) if hasattr(x, "shape") else list(x)
+
+
+def chain_kinematics(robot: Robot, q, qd=None) -> ChainKinematics:
+    """:class:`ChainKinematics` at ``q`` (and the time derivatives along ``qd`` when given);
+    ``q``, ``qd`` are ``(n,)`` arrays or lists of scalars."""
+    s = robot.structure
+    Bphi, Bth, soft = s.chain_matrices
+    q = _as_list(q)
+    qd = None if qd is None else _as_list(qd)
+    like = q[0]
+    one, zero = jnp.ones((), like.dtype), jnp.zeros((), like.dtype)
+    n = s.n_vars
+    seg, J, Jd = [], [], []
+    for i in range(s.n_links):
+        g = _segment_fn(robot.lengths[i], bool(soft[i]))
+        rows = (Bphi[i], Bth[i]) if soft[i] else (Bphi[i],)  # ∂(φ, θ)/∂q
+        prim = tuple(_scalar(_u.lin(r, q), like) for r in rows)
+        if qd is None:
+            inner = g
+        else:
+            rates = tuple(_scalar(_u.lin(r, qd), like) for r in rows)
+            inner = lambda *x, g=g, rates=rates: jax.jvp(g, x, rates)  # noqa: E731  (g, ġ)
+        parts = []  # per argument of g: (∂g, d/dt ∂g)
+        for k in range(len(prim)):
+            val, d = jax.jvp(inner, prim, tuple(one if m == k else zero for m in range(len(prim))))
+            parts.append(d if qd is not None else (d, (_u.ZERO, _u.ZERO)))
+        seg.append(list(val[0] if qd is not None else val))
+        J.append([[_u.add(*(_u.mul(float(r[j]), dg[c]) for r, (dg, _) in zip(rows, parts))) for j in range(n)]
+                  for c in range(2)])
+        Jd.append([[_u.add(*(_u.mul(float(r[j]), ddg[c]) for r, (_, ddg) in zip(rows, parts))) for j in range(n)]
+                   for c in range(2)])
+    return ChainKinematics(seg, J, Jd)
+
+
+def point_position(ck: ChainKinematics, weights) -> list:
+    """``[2]``: x = Σ_i w_i seg_i for static link weights (a ``body_weights`` row; ones: the tip)."""
+    return [_u.lin(weights, [sg[c] for sg in ck.seg]) for c in range(2)]
+
+
+def point_jacobian(ck: ChainKinematics, weights, which: str = "J") -> list:
+    """``[2][n]``: ∂x/∂q of x = Σ_i w_i seg_i (``which="Jdot"``: its time derivative along q̇)."""
+    per_link = ck.J if which == "J" else ck.Jdot
+    n = len(per_link[0][0])
+    return [[_u.lin(weights, [pl[c][j] for pl in per_link]) for j in range(n)] for c in range(2)]
+
+
+def link_accelerations(ck: ChainKinematics, v=None, a=None) -> list:
+    """Per link ``[2]``: ∂seg_i/∂q · a + (d/dt ∂seg_i/∂q) · v, i.e. ∂seg_i[a] + ∂²seg_i[q̇, v]
+    (``v = q̇, a = q̈``: the links' accelerations)."""
+    out = []
+    for Ji, Jdi in zip(ck.J, ck.Jdot):
+        out.append([_u.add(_u.ZERO if a is None else _u.dot(Ji[c], a), _u.ZERO if v is None else _u.dot(Jdi[c], v))
+                    for c in range(2)])
+    return out
+
+
 class BodyKinematics(NamedTuple):
     """Per-body kinematic quantities at (q, q̇).
 
@@ -146,12 +245,17 @@ class BodyKinematics(NamedTuple):
 
 
 def body_kinematics(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> BodyKinematics:
-    """Positions, Jacobians and their time derivatives of every body, by forward-mode autodiff."""
-    pts = lambda q_: body_points(robot, q_)  # noqa: E731
-    jac = jax.jacfwd(pts)
-    J, Jdot = jax.jvp(jac, (q,), (qd,))  # one nested jvp: ∂J/∂q · q̇
-    Jr = jax.jacfwd(lambda q_: body_angles(robot, q_))(q)
-    return BodyKinematics(pts(q), J, Jdot, Jr)
+    """Positions, Jacobians and their time derivatives of every body, as arrays (from
+    :func:`chain_kinematics`)."""
+    s = robot.structure
+    ck = chain_kinematics(robot, q, qd)
+    W = s.body_weights
+    like = q[0]
+    x = _u.stack([point_position(ck, w) for w in W], like)
+    J = _u.stack([point_jacobian(ck, w) for w in W], like)
+    Jd = _u.stack([point_jacobian(ck, w, "Jdot") for w in W], like)
+    Jr = jnp.asarray(s.chain_matrices[0][[i for i, _ in s.rotation_bodies]], q.dtype).reshape(-1, s.n_vars)
+    return BodyKinematics(x.reshape(-1, 2), J.reshape(-1, 2, s.n_vars), Jd.reshape(-1, 2, s.n_vars), Jr)
 
 
 def robot_shape(robot: Robot, q: Float[Array, " n"], n_per_link: int = 16) -> Float[Array, "n_links k 2"]:

@@ -12,6 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._unrolled import sincos
+
 
 class Reference(eqx.Module):
     """Base class: a task-space reference X_d(t)."""
@@ -41,7 +43,7 @@ class Circle(Reference):
 
     def __call__(self, t):
         w = self.omega * t + self.phase
-        return self.center + self.radii * jnp.stack([jnp.sin(w), jnp.cos(w)])
+        return self.center + self.radii * jnp.stack(sincos(w))
 
 
 class Waypoints(Reference):

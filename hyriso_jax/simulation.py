@@ -21,12 +21,20 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from .controllers import Controller, adaptation_rate, damped_pinv, reference_signals, theta_estimate
+from . import _unrolled as _u
+from .controllers import (
+    Controller,
+    adaptation_input,
+    adaptation_rate,
+    damped_pinv,
+    reference_signals_unrolled,
+    theta_estimate,
+)
 from .disturbances import TipForce
-from .dynamics import actuator_gains, dynamics_terms, solve_spd
-from .kinematics import body_kinematics, tip_jacobian
+from .dynamics import actuator_gains, bias_unrolled, mass_matrix_unrolled, parameter_forces_unrolled, solve_spd_unrolled
+from .kinematics import chain_kinematics, tip_jacobian
 from .references import Reference
-from .parameters import regressor, theta
+from .parameters import regressor_transpose_times, regressor_unrolled, theta
 from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
@@ -113,24 +121,39 @@ def _state0(sc: Scenario) -> dict:
 
 
 def loop_terms(t, y: dict, sc: Scenario) -> LoopTerms:
-    """All closed-loop quantities at (t, y): the plant on its true parameters, eq. (6) on Θ̂."""
+    """All closed-loop quantities at (t, y): the plant on its true parameters, eq. (6) on Θ̂.
+
+    Computed on unrolled scalars (``hyriso_jax._unrolled``) from one :func:`chain_kinematics`
+    at (q, q̇), which the reference signals, the regressor and the plant's dynamics share.
+    """
     q, qd = y["q"], y["qd"]
     ctrl, plant = sc.controller, sc.plant
-    rs = reference_signals(ctrl, plant, sc.reference, sc.subtasks, t, q, qd)
-    s = qd - rs.v
-    bk = body_kinematics(plant, q, qd)
-    Y = regressor(plant, q, qd, rs.v, rs.a, bk)  # the regressor uses kinematics only
-    th = theta_estimate(ctrl, theta(plant), y.get("theta_hat"), Y, s)
-    p = Y @ th - ctrl.ks * s  # eq. (6)
-    M, bias = dynamics_terms(plant, q, qd, bk)
-    gains = actuator_gains(plant)
-    tau = gains * p
+    s_ = plant.structure
+    n, like = s_.n_vars, q[0]
+    ql, qdl = _u.unstack(q), _u.unstack(qd)
+    ck = _u.barrier(chain_kinematics(plant, ql, qdl))
+    rs = _u.barrier(reference_signals_unrolled(ctrl, plant, sc.reference, sc.subtasks, t, q, qd, ck))
+    s = [qdl[j] - rs.v[j] for j in range(n)]
+    # the regressor uses the plant's kinematics only (its parameters enter through Θ̂)
+    Y = _u.barrier(regressor_unrolled(s_, parameter_forces_unrolled(plant, ck, ql, rs.v, rs.a)))
+    w = regressor_transpose_times(Y, s, like) if ctrl.kind == "robust" else None  # Y₂ᵀ s
+    th = theta_estimate(ctrl, theta(plant), y.get("theta_hat"), w)
+    thl = _u.unstack(th)
+    ks = _u.unstack(ctrl.ks)
+    p = [_u.dot(Y[j], thl) - ks[j] * s[j] for j in range(n)]  # eq. (6)
+    gains = _u.unstack(actuator_gains(plant))
+    tau = [gains[j] * p[j] for j in range(n)]
     if sc.disturbance is not None:
-        JtF = rs.J.T @ sc.disturbance(t)
-        tau = tau + (JtF if sc.disturbance.entry == "physical" else gains * JtF)
-    qdd = solve_spd(M, tau - bias)
-    thd = adaptation_rate(ctrl, Y, s) if ctrl.kind == "adaptive" else None
-    return LoopTerms(qdd, thd, p, s, rs.x, rs.xd, rs.e, rs.sigma_min, rs.damping)
+        F = sc.disturbance(t)
+        JtF = [rs.J[0][j] * F[0] + rs.J[1][j] * F[1] for j in range(n)]
+        tau = [tau[j] + (JtF[j] if sc.disturbance.entry == "physical" else gains[j] * JtF[j]) for j in range(n)]
+    M, bias = _u.barrier((mass_matrix_unrolled(plant, ck), bias_unrolled(plant, ck, ql, qdl)))
+    qdd = jnp.stack(solve_spd_unrolled(M, [_u.sub(tau[j], bias[j]) for j in range(n)]))
+    thd = None
+    if ctrl.kind == "adaptive":
+        thd = adaptation_rate(ctrl, regressor_transpose_times(Y, _u.unstack(adaptation_input(ctrl, jnp.stack(s))), like))
+    st = lambda v: _u.stack(v, like)  # noqa: E731
+    return LoopTerms(qdd, thd, st(p), st(s), st(rs.x), st(rs.xd), st(rs.e), rs.sigma_min, rs.damping)
 
 
 def vector_field(t, y: dict, sc: Scenario) -> dict:

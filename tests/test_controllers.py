@@ -13,6 +13,7 @@ import pytest  # noqa: E402
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax.controllers import (  # noqa: E402
     KINDS,
+    adaptation_input,
     adaptation_rate,
     damped_pinv,
     make_controller,
@@ -238,20 +239,20 @@ def test_theta_estimate_and_adaptation_rate_per_kind():
     th_true = hj.theta(ROBOT)
     th_state = jnp.asarray(rng.normal(size=BETA))
     ad = paper_controller("adaptive", ROBOT)
-    np.testing.assert_array_equal(np.asarray(theta_estimate(ad, th_true, th_state, Y, s)), np.asarray(th_state))
+    np.testing.assert_array_equal(np.asarray(theta_estimate(ad, th_true, th_state, Y.T @ s)), np.asarray(th_state))
     ex = paper_controller("exact", ROBOT)
-    np.testing.assert_array_equal(np.asarray(theta_estimate(ex, th_true, None, Y, s)), np.asarray(th_true))
+    np.testing.assert_array_equal(np.asarray(theta_estimate(ex, th_true, None, Y.T @ s)), np.asarray(th_true))
     nom = paper_controller("nominal", ROBOT)
-    np.testing.assert_array_equal(np.asarray(theta_estimate(nom, th_true, None, Y, s)), np.full(BETA, 0.05))
+    np.testing.assert_array_equal(np.asarray(theta_estimate(nom, th_true, None, Y.T @ s)), np.full(BETA, 0.05))
     rb = paper_controller("robust", ROBOT)
     w = np.asarray(Y).T @ np.asarray(s)
     u = -8.0 * w / np.linalg.norm(w) if np.linalg.norm(w) > 0.1 else -80.0 * w
-    np.testing.assert_allclose(np.asarray(theta_estimate(rb, th_true, None, Y, s)), 0.05 + u, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(theta_estimate(rb, th_true, None, Y.T @ s)), 0.05 + u, rtol=1e-12)
     # eq. (8): Θ̂̇ = −Γ Y₂ᵀ s, Γ = 2.75 I; the variant with Â: −Γ Y₂ᵀ Â s
-    np.testing.assert_allclose(np.asarray(adaptation_rate(ad, Y, s)), -2.75 * w, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(adaptation_rate(ad, Y.T @ adaptation_input(ad, s))), -2.75 * w, rtol=1e-12)
     gains = np.array([2.0, 2.0, 0.1, 0.1])
     ad_hat = paper_controller("adaptive", ROBOT, adaptation_gains=gains)
-    np.testing.assert_allclose(np.asarray(adaptation_rate(ad_hat, Y, s)),
+    np.testing.assert_allclose(np.asarray(adaptation_rate(ad_hat, Y.T @ adaptation_input(ad_hat, s))),
                                -2.75 * np.asarray(Y).T @ (gains * np.asarray(s)), rtol=1e-12)
 
 
