@@ -21,7 +21,15 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _unrolled as _u
-from .kinematics import ChainKinematics, body_angles, body_kinematics, body_points, chain_kinematics, link_accelerations, point_jacobian, tip_jacobian
+from .kinematics import (
+    ChainKinematics,
+    body_angles,
+    body_points,
+    chain_kinematics,
+    link_accelerations,
+    point_jacobian,
+    tip_jacobian,
+)
 from .robot import Robot
 
 
@@ -173,16 +181,28 @@ def mass_matrix(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "n n"]:
 
 def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> Float[Array, "n n"]:
     """C(q, q̇) = Σ m_b J_bᵀ J̇_b, the Christoffel form (Ṁ − 2C skew-symmetric)."""
-    m, _ = _masses(robot)
-    bk = body_kinematics(robot, q, qd)
-    return jnp.sum(m[:, None, None, None] * bk.J[:, :, :, None] * bk.Jdot[:, :, None, :], axis=(0, 1))
+    s = robot.structure
+    ck = chain_kinematics(robot, q, qd)
+    n = s.n_vars
+    C = [[_u.ZERO] * n for _ in range(n)]
+    for (_, _, k), w in zip(s.point_bodies, s.body_weights):
+        J, Jd = point_jacobian(ck, w), point_jacobian(ck, w, "Jdot")
+        for j in range(n):
+            for i in range(n):
+                C[j][i] = _u.add(C[j][i], _u.mul(robot.values[k], _u.add(_u.mul(J[0][j], Jd[0][i]), _u.mul(J[1][j], Jd[1][i]))))
+    return _u.stack(C, q[0])
 
 
 def gravity_vector(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " n"]:
     """G(q) = ∂U_g/∂q = −Σ m_b J_bᵀ g."""
-    m, _ = _masses(robot)
-    bk = body_kinematics(robot, q, jnp.zeros_like(q))
-    return -jnp.sum((m[:, None] * jnp.broadcast_to(robot.gravity, bk.x.shape))[:, :, None] * bk.J, axis=(0, 1))
+    s = robot.structure
+    ck = chain_kinematics(robot, q)
+    g = robot.gravity
+    G = [_u.ZERO] * s.n_vars
+    for (_, _, k), w in zip(s.point_bodies, s.body_weights):
+        J = point_jacobian(ck, w)
+        G = [_u.sub(G[j], _u.mul(robot.values[k], _u.add(_u.mul(J[0][j], g[0]), _u.mul(J[1][j], g[1])))) for j in range(s.n_vars)]
+    return _u.stack(G, q[0])
 
 
 def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]):
