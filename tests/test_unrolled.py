@@ -1,0 +1,60 @@
+"""The unrolled-scalar helpers behind the closed loop (hyriso_jax._unrolled)."""
+
+import re
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import hyriso_jax as hj  # noqa: E402
+from hyriso_jax import _unrolled as u  # noqa: E402
+from hyriso_jax.simulation import _state0, vector_field  # noqa: E402
+
+
+def test_structural_zeros_fold_and_values_add():
+    x = jnp.asarray(2.5)
+    assert u.is_zero(u.add(u.ZERO, u.ZERO)) and u.is_zero(u.mul(x, u.ZERO)) and u.is_zero(u.lin([0.0, 0.0], [x, x]))
+    assert u.mul(1.0, x) is x and u.add(u.ZERO, x) is x
+    assert float(u.sub(x, u.ZERO, 1.0 * x)) == 0.0
+    assert float(u.dot([x, u.ZERO, x], [x, x, 2.0])) == pytest.approx(2.5**2 + 5.0)
+    np.testing.assert_array_equal(np.asarray(u.stack([[x, u.ZERO]], x)), [[2.5, 0.0]])
+
+
+@pytest.mark.parametrize("x0", [-2.0, 0.0, 0.7, 3.1])
+def test_sincos_derivatives_of_every_order_match_sin_and_cos(x0):
+    x = jnp.asarray(x0)
+    d_ours, d_ref = (lambda y: u.sincos(y)[0]), jnp.sin
+    for order in range(4):
+        np.testing.assert_allclose(float(d_ours(x)), float(d_ref(x)), rtol=1e-14, atol=1e-15, err_msg=f"order {order}")
+        d_ours, d_ref = jax.grad(d_ours), jax.grad(d_ref)
+    s, c = jax.vmap(u.sincos)(jnp.linspace(-3, 3, 7))
+    np.testing.assert_allclose(np.asarray(s), np.sin(np.linspace(-3, 3, 7)), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(c), np.cos(np.linspace(-3, 3, 7)), rtol=1e-14, atol=1e-15)
+
+
+def test_barrier_is_the_identity_and_keeps_structural_zeros():
+    a, b = jnp.asarray(1.25), jnp.asarray(-3.0)
+    out = u.barrier([[a, u.ZERO], (b,)])
+    assert u.is_zero(out[0][1])
+    assert float(out[0][0]) == 1.25 and float(out[1][0]) == -3.0
+    assert jax.grad(lambda y: u.barrier([y * y])[0])(a) == pytest.approx(2.5)
+
+
+def test_compiled_closed_loop_evaluates_each_angle_once():
+    """XLA on CPU re-evaluates element-wise producers in every fusion that uses them; before
+    ``sincos`` the vmapped closed loop held 131 sines for 7 distinct angles (4 links, 2 half
+    bending angles, the reference's phase)."""
+    robot = hj.paper_robot()
+    sc = hj.Scenario(robot, hj.paper_controller("adaptive", robot), hj.paper_circle(),
+                     jnp.asarray([0.3, 0.4, 0.2, 0.1]), jnp.zeros(4), jnp.asarray(1.0))
+    arrays, static = eqx.partition(sc, eqx.is_array)
+    y = jax.tree.map(lambda l: jnp.stack([l, l + 0.01]), _state0(sc))
+    f = jax.jit(jax.vmap(lambda t, y_: vector_field(t, y_, eqx.combine(arrays, static))))
+    text = f.lower(jnp.asarray([0.1, 0.2]), y).compile().as_text()
+    n_sin = len(re.findall(r"\bsine\(", text))
+    assert 1 <= n_sin <= 8, f"{n_sin} sine ops in the compiled closed loop"
