@@ -270,3 +270,12 @@ def paper_lib():
     reference state (index 0) and N_PAPER_RANDOM random states, for three parameter sets (paper;
     paper + gravity; random parameters + gravity), from the plain fixture's compiled function."""
     return _paper_results()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after each test module.  The suite compiles hundreds of
+    closed loops in one process; a CI run crashed (segfault inside XLA's compile, at 89 %) with
+    them all kept alive.  Modules share compiled functions through their own fixtures."""
+    yield
+    jax.clear_caches()
