@@ -564,26 +564,32 @@ def report_markdown(res: dict, a, wall: float, compute: float, plan: list[Part])
         for k, v in g.items() if k.startswith("claim_a")) + ".", "", f"![gains]({FIGURES['gains']})", ""]
     ns = ab["null_space"]
     L += ["### The free null-space motion (ψ = 0)", "",
-          "Fraction of plants whose σ_min(J) falls below 1e-3 during the run, the first time it does (median and "
-          "10–90 % range among those plants), and the rate of runs stopped at σ_min < 1e-4.", "",
-          "| sweep | controller | σ_min < 1e-3 | first time [s] median (p10–p90) | stopped singular | median min σ_min |",
-          "|---|---|---|---|---|---|"]
+          "Fraction of plants whose σ_min(J) falls below 1e-3 on the saved grid, the first time it does (median and "
+          "10–90 % range among those plants), and the runs stopped by a terminal event: σ_min < 1e-4 (singular) or "
+          "‖q̇‖ > 1e3 (runaway).  A diverging run stops between two saved points, so its grid minimum of σ_min can stay "
+          "above 1e-3: *diverged near-singular* counts the stopped runs whose σ_min had already fallen below 0.05 "
+          "(the successful runs' σ_min stays near 0.1–0.5), with their stop times; *drift* is the union of both.", "",
+          "| sweep | controller | σ_min < 1e-3 | first time [s] median (p10–p90) | stopped singular / runaway | "
+          "diverged near-singular | stop time [s] median (p10–p90) | drift | median min σ_min |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for k, e in ns.items():
         if k.startswith("centring") or k.startswith("none"):
             continue
         tag, scen, c = k.split()
         L.append(f"| {tag} {scen} | {c} | {e['fraction']:.1%} | {_g(e['t_first_median'], '.1f')} "
-                 f"({_g(e['t_first_p10'], '.1f')}–{_g(e['t_first_p90'], '.1f')}) | {e['singular_stop_rate']:.1%} | "
+                 f"({_g(e['t_first_p10'], '.1f')}–{_g(e['t_first_p90'], '.1f')}) | {e['singular_stop_rate']:.1%} / "
+                 f"{e['runaway_rate']:.1%} | {e['failed_low_sigma_rate']:.1%} | {_g(e['t_fail_median'], '.2f')} "
+                 f"({_g(e['t_fail_p10'], '.2f')}–{_g(e['t_fail_p90'], '.2f')}) | {e['drift_rate']:.1%} | "
                  f"{_g(e['median_min_sigma'], '.3g')} |")
     L += ["", f"With the centring term ½ w ‖q − q(0)‖² (w = {CENTRING_WEIGHT:g} /s) through ψ (first "
           f"{a.ablation_samples} ±20 % plants, claim horizons):", "",
-          "| scenario | controller | σ_min < 1e-3: none → centring | tracking (RMS after 4 s) ratio centring/none | centring better |",
+          "| scenario | controller | drift (σ_min < 1e-3 or diverged near-singular): none → centring | tracking (RMS after 4 s) ratio centring/none | centring better |",
           "|---|---|---|---|---|"]
     for scen in ("circle", "lines_off"):
         for c in ("adaptive", "robust"):
             x, y = ns[f"centring {scen} {c}"], ns[f"none (same samples) {scen} {c}"]
             tr = x["tracking_vs_none"]
-            L.append(f"| {scen} | {c} | {y['fraction']:.1%} → {x['fraction']:.1%} | {_g(tr['median_ratio'])} | "
+            L.append(f"| {scen} | {c} | {y['drift_rate']:.1%} → {x['drift_rate']:.1%} | {_g(tr['median_ratio'])} | "
                      f"{_g(tr['fraction_a_better'], '.0%')} |")
     L += ["", f"![null space]({FIGURES['nullspace']})", "", f"![ablations]({FIGURES['ablations']})", ""]
     hs = res["horizon_sensitivity"]

@@ -215,16 +215,28 @@ def table_from_results(flat: Mapping[str, np.ndarray], controllers: Sequence[str
     return out
 
 
-def near_singular_summary(t: Mapping[str, np.ndarray], threshold: float = 1e-3) -> dict:
-    """Fraction of plants with σ_min(J) < ``threshold`` at some time, and when (quantiles of the
-    first such time among those plants), from ``min_singular_value_J`` and ``t_near_singular``."""
+def near_singular_summary(t: Mapping[str, np.ndarray], threshold: float = 1e-3, low: float = 0.05) -> dict:
+    """How often the free null-space motion drives J towards singularity.
+
+    ``fraction``: plants with σ_min(J) < ``threshold`` on the saved grid, and when (quantiles of
+    the first such time, ``t_near_singular``).  A run that diverges stops at its terminal event
+    (``runaway``: ‖q̇‖ > qd_stop, or ``singular_jacobian``: σ_min < sigma_stop) between two saved
+    points, so its grid minimum can stay above ``threshold``: ``failed_low_sigma_rate`` counts the
+    failed runs whose σ_min had already fallen below ``low`` (``t_fail_*``: their stop times), and
+    ``drift_rate`` is the union of both (plants that got near-singular or diverged on the way)."""
     smin = np.asarray(t["min_singular_value_J"], float)
+    status = np.asarray(t["status"])
     hit = smin < threshold
     when = np.asarray(t.get("t_near_singular", np.full(smin.shape, np.nan)), float)[hit]
     when = when[np.isfinite(when)]
-    q = (lambda p: float(np.percentile(when, p)) if when.size else float("nan"))  # noqa: E731
-    return {"n": int(smin.size), "fraction": _frac(hit), "singular_stop_rate": _frac(np.asarray(t["status"]) == 2),
-            "t_first_p10": q(10), "t_first_median": q(50), "t_first_p90": q(90),
+    failed_low = (status != 0) & (smin < low)
+    t_end = np.asarray(t.get("t_end", np.full(smin.shape, np.nan)), float)[failed_low]
+    q = (lambda x, p: float(np.percentile(x, p)) if x.size else float("nan"))  # noqa: E731
+    return {"n": int(smin.size), "fraction": _frac(hit), "singular_stop_rate": _frac(status == 2),
+            "runaway_rate": _frac(status == 3), "failed_low_sigma_rate": _frac(failed_low),
+            "drift_rate": _frac(hit | failed_low),
+            "t_first_p10": q(when, 10), "t_first_median": q(when, 50), "t_first_p90": q(when, 90),
+            "t_fail_median": q(t_end, 50), "t_fail_p10": q(t_end, 10), "t_fail_p90": q(t_end, 90),
             "median_min_sigma": _median(smin)}
 
 

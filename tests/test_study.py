@@ -145,6 +145,13 @@ def test_paired_comparison_and_near_singular_summary():
          "status": np.array([2, 0, 0, 0])}
     s = study.near_singular_summary(t)
     assert s["fraction"] == 0.5 and s["singular_stop_rate"] == 0.25 and s["t_first_median"] == pytest.approx(6.0)
+    # runs that diverge between two saved points: a runaway after σ_min fell to 0.02 is drift,
+    # a runaway at σ_min = 0.3 (absurd gains, say) is not
+    t = {"min_singular_value_J": np.array([0.02, 0.3, 0.4, 5e-4]), "t_near_singular": np.array([np.inf] * 3 + [2.0]),
+         "status": np.array([3, 3, 0, 0]), "t_end": np.array([5.36, 1.0, 24.0, 24.0])}
+    s = study.near_singular_summary(t)
+    assert s["fraction"] == 0.25 and s["runaway_rate"] == 0.5 and s["failed_low_sigma_rate"] == 0.25
+    assert s["drift_rate"] == 0.5 and s["t_fail_median"] == pytest.approx(5.36)
 
 
 # --- the joint-centring subtask -----------------------------------------------------------------
