@@ -113,12 +113,21 @@ def _body_accelerations(robot: Robot, link_acc: list) -> list:
     return [[_u.add(_u.lin(w, [la[c] for la in link_acc]), -g[c]) for c in range(2)] for w in robot.structure.body_weights]
 
 
+def _point_bodies(robot: Robot, ck: ChainKinematics, *which: str) -> list:
+    """Per point body: ``(k, m_b, J_b[, J̇_b])``, its parameter index, mass and ``[2][n]``
+    Jacobian(s) (``which`` among ``"J"``, ``"Jdot"``; default ``"J"``)."""
+    s = robot.structure
+    which = which or ("J",)
+    return [(k, robot.values[k], *(point_jacobian(ck, w, f) for f in which))
+            for (_, _, k), w in zip(s.point_bodies, s.body_weights)]
+
+
 def mass_matrix_unrolled(robot: Robot, ck: ChainKinematics) -> list:
     """``[n][n]`` scalars: M = Σ m_b J_bᵀ J_b + Σ I_b j_bᵀ j_b (symmetric; entries shared)."""
     s = robot.structure
     n = s.n_vars
     Bphi = s.chain_matrices[0]
-    bodies = [(robot.values[k], point_jacobian(ck, w)) for (_, _, k), w in zip(s.point_bodies, s.body_weights)]
+    bodies = [(m, J) for _, m, J in _point_bodies(robot, ck)]
     M = [[_u.ZERO] * n for _ in range(n)]
     for j in range(n):
         for k in range(j, n):
@@ -141,8 +150,7 @@ def parameter_forces_unrolled(robot: Robot, ck: ChainKinematics, q: list, v: lis
     Bphi = s.chain_matrices[0]
     W = [[_u.ZERO] * n_params for _ in range(n)]
     acc = _body_accelerations(robot, link_accelerations(ck, v, a))
-    for (_, _, k), w, ab in zip(s.point_bodies, s.body_weights, acc):
-        J = point_jacobian(ck, w)
+    for (k, _, J), ab in zip(_point_bodies(robot, ck), acc, strict=True):
         for j in range(n):
             W[j][k] = _u.add(W[j][k], _u.mul(J[0][j], ab[0]), _u.mul(J[1][j], ab[1]))
     if a is not None:
@@ -185,11 +193,10 @@ def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"])
     ck = chain_kinematics(robot, q, qd)
     n = s.n_vars
     C = [[_u.ZERO] * n for _ in range(n)]
-    for (_, _, k), w in zip(s.point_bodies, s.body_weights):
-        J, Jd = point_jacobian(ck, w), point_jacobian(ck, w, "Jdot")
+    for _, m, J, Jd in _point_bodies(robot, ck, "J", "Jdot"):
         for j in range(n):
             for i in range(n):
-                C[j][i] = _u.add(C[j][i], _u.mul(robot.values[k], _u.add(_u.mul(J[0][j], Jd[0][i]), _u.mul(J[1][j], Jd[1][i]))))
+                C[j][i] = _u.add(C[j][i], _u.mul(m, _u.add(_u.mul(J[0][j], Jd[0][i]), _u.mul(J[1][j], Jd[1][i]))))
     return _u.stack(C, q[0])
 
 
@@ -199,9 +206,8 @@ def gravity_vector(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " n"]:
     ck = chain_kinematics(robot, q)
     g = robot.gravity
     G = [_u.ZERO] * s.n_vars
-    for (_, _, k), w in zip(s.point_bodies, s.body_weights):
-        J = point_jacobian(ck, w)
-        G = [_u.sub(G[j], _u.mul(robot.values[k], _u.add(_u.mul(J[0][j], g[0]), _u.mul(J[1][j], g[1])))) for j in range(s.n_vars)]
+    for _, m, J in _point_bodies(robot, ck):
+        G = [_u.sub(G[j], _u.mul(m, _u.add(_u.mul(J[0][j], g[0]), _u.mul(J[1][j], g[1])))) for j in range(s.n_vars)]
     return _u.stack(G, q[0])
 
 
