@@ -63,7 +63,7 @@ def parse_args(argv):
     ap.add_argument("--samples", type=int, default=None, help="plants per claim sweep (default 1000; quick 4)")
     ap.add_argument("--ablation-samples", type=int, default=None,
                     help="plants per ablation sweep (default min(samples, 200)); the first ones of the claim sweeps")
-    ap.add_argument("--chunk", type=int, default=None, help="plants per compiled batch (default 16; quick 4)")
+    ap.add_argument("--chunk", type=int, default=None, help="plants per compiled batch (default 64; quick 4; a multiple of the device count uses every device)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--circle-horizon", type=float, default=None)
     ap.add_argument("--lines-horizon", type=float, default=None)
@@ -75,7 +75,7 @@ def parse_args(argv):
     q = a.quick
     a.samples = a.samples or (QUICK["samples"] if q else 1000)
     a.ablation_samples = a.ablation_samples or min(a.samples, QUICK["samples"] if q else 200)
-    a.chunk = a.chunk or (QUICK["chunk"] if q else 16)
+    a.chunk = a.chunk or (QUICK["chunk"] if q else 64)
     a.horizon = {"circle": a.circle_horizon or (QUICK["circle"] if q else HORIZONS["circle"]),
                  "lines": a.lines_horizon or (QUICK["lines"] if q else HORIZONS["lines"]),
                  "ablation": a.ablation_horizon or (QUICK["ablation"] if q else HORIZONS["ablation"])}
