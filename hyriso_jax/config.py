@@ -393,8 +393,10 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
 
 
 def default_solver(kind: str) -> str:
-    """The solver a controller kind uses unless the config says otherwise (see the README)."""
-    return "tsit5"
+    """The solver a controller kind uses unless the config says otherwise (see the README):
+    ESDIRK5 for the stiff robust loop (its boundary layer ρ/ε bounds explicit steps), Tsit5
+    otherwise."""
+    return "esdirk5" if kind == "robust" else "tsit5"
 
 
 def load_run(path: str | Path) -> RunConfig:

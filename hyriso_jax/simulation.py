@@ -39,7 +39,7 @@ from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
-SOLVERS = ("tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "kvaerno5", "kvaerno3")
+SOLVERS = ("tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
 
 
 class Scenario(eqx.Module):
@@ -199,6 +199,10 @@ def _solver(config: SolverConfig):
         from .solvers import Rodas4
 
         return Rodas4()
+    if config.solver == "esdirk5":
+        from .solvers import ESDIRK5
+
+        return ESDIRK5(rtol=config.rtol, atol=config.atol)
     if config.solver in ("kvaerno5", "kvaerno3"):
         import optimistix as optx
 

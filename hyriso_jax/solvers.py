@@ -21,6 +21,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -99,3 +100,176 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
         y1_t, err_t = unravel(y1), unravel(err)
         dense = dict(y0=y0, y1=y1_t, k0=unravel(h * f0), k1=unravel(h * f1))
         return y1_t, err_t, dense, unravel(f1), diffrax.RESULTS.successful
+
+
+
+# Kværnø's ESDIRK 5(4) (BIT 44, 2004; the coefficients as in diffrax's Kvaerno5): 7 stages, the
+# first explicit, all others with the diagonal γ, stiffly accurate (y₁ is the last stage), A- and
+# L-stable; the embedded order-4 solution is stage 6.  Row i of _KA holds a_ij for j < i.
+_KG = 0.26
+_KA = np.zeros((7, 7))
+_KA[1, :1] = [_KG]
+_KA[2, :2] = [0.13, 0.84033320996790809]
+_KA[3, :3] = [0.22371961478320505, 0.47675532319799699, -0.06470895363112615]
+_KA[4, :4] = [0.16648564323248321, 0.10450018841591720, 0.03631482272098715, -0.13090704451073998]
+_KA[5, :5] = [0.13855640231268224, 0, -0.04245337201752043, 0.02446657898003141, 0.61943039072480676]
+_KA[6, :6] = [0.13659751177640291, 0, -0.05496908796538376, -0.04118626728321046, 0.62993304899016403,
+              0.06962479448202728]
+_KC = np.array([0.0, 0.52, 1.230333209967908, 0.8957659843500759, 0.43639360985864756, 1.0, 1.0])
+_KB = _KA[6] + np.eye(7)[6] * _KG  # y₁ = y₀ + h Σ b_j k_j
+_KB_ERR = _KB - (_KA[5] + np.eye(7)[5] * _KG)  # y₁ − (stage 6)
+# stage predictors: the first guess of stage derivative i as a combination of the earlier ones
+_KP = np.zeros((7, 7))
+_KP[1, :1] = [1.0]
+_KP[2, :2] = [-1.366025403784441, 2.3660254037844357]
+_KP[3, :3] = [-0.19650552613122207, 0.8113579546496623, 0.38514757148155954]
+_KP[4, :3] = [0.10375304369958693, 0.937994698066431, -0.04174774176601781]
+_KP[5, :3] = [-0.17281112873898072, 0.6235784481025847, 0.5492326806363959]
+_KP[6, :6] = _KA[5, :6] + np.eye(7)[5, :6] * _KG
+
+
+def _lu_unrolled(S):
+    """Doolittle LU without pivoting of a small ``(k, k)`` array, on unrolled scalars
+    (``(L below the diagonal, U above it, 1/U_ii)``); one vectorised op per entry under vmap."""
+    k = S.shape[0]
+    U = [[S[i, j] for j in range(k)] for i in range(k)]
+    L = [[None] * k for _ in range(k)]
+    inv = [None] * k
+    for p in range(k):
+        inv[p] = 1.0 / U[p][p]
+        for i in range(p + 1, k):
+            L[i][p] = U[i][p] * inv[p]
+            for j in range(p + 1, k):
+                U[i][j] = U[i][j] - L[i][p] * U[p][j]
+    return L, U, inv
+
+
+def _lu_solve_unrolled(lu, b):
+    L, U, inv = lu
+    k = len(inv)
+    z = []
+    for i in range(k):
+        zi = b[i]
+        for j in range(i):
+            zi = zi - L[i][j] * z[j]
+        z.append(zi)
+    x = [None] * k
+    for i in reversed(range(k)):
+        xi = z[i]
+        for j in range(i + 1, k):
+            xi = xi - U[i][j] * x[j]
+        x[i] = xi * inv[i]
+    return jnp.stack(x)
+
+
+def _second_order_flatten(y):
+    """``(x = [q, q̇, rest], unflatten, n)`` for a state dict with ``d q/dt = q̇``."""
+    if not (isinstance(y, dict) and "q" in y and "qd" in y and jnp.shape(y["q"]) == jnp.shape(y["qd"])):
+        raise TypeError("ESDIRK5: the state must be a dict with equally shaped 'q' and 'qd' entries and "
+                        "d q/dt = qd (the closed loop's state); use 'kvaerno5' for a general ODE")
+    rest = {k: v for k, v in y.items() if k not in ("q", "qd")}
+    flat_rest, unravel_rest = ravel_pytree(rest)
+    n = y["q"].shape[0]
+    x = jnp.concatenate([y["q"], y["qd"], flat_rest.astype(y["q"].dtype)])
+
+    def unflatten(x):
+        return {"q": x[:n], "qd": x[n:2 * n], **unravel_rest(x[2 * n:])}
+
+    return x, unflatten, n
+
+
+class ESDIRK5(diffrax.AbstractAdaptiveSolver):
+    """Kværnø's ESDIRK 5(4) with a simplified Newton iteration that exploits the closed loop's
+    second-order structure, for the stiff robust loop.
+
+    * One Jacobian per step (``jax.jacfwd`` of the vector field at the step's start; only the
+      rows of q̈ and Θ̂̇ are new, since ``∂q̇/∂(q, q̇) = (0, I)``).
+    * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
+      system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
+      once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
+    * A fixed number of iterations per stage (``lax.scan``: no batched while-loop, reverse-mode
+      differentiable); a stage that has not converged by then (contraction rate θ ≥ 1, or the
+      estimated remaining error θ/(1−θ)·‖Δ‖ above ``kappa`` in the error norm) rejects the
+      step, and the step-size controller retries with a smaller one.
+    * The error estimate ``W⁻¹(y₁ − ŷ₁)`` (``filter_error``) keeps the stiff components from
+      inflating it (Hairer & Wanner, Solving ODEs II, Sec. IV.8).
+
+    ``rtol``/``atol`` scale the Newton convergence test and should match the step-size
+    controller's.  The state must be ``{"q", "qd", ...}`` with ``d q/dt = qd``.
+    """
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation
+    rtol: float = eqx.field(static=True, default=1e-6)
+    atol: float = eqx.field(static=True, default=1e-8)
+    newton_iterations: int = eqx.field(static=True, default=3)
+    kappa: float = eqx.field(static=True, default=0.1)
+    filter_error: bool = eqx.field(static=True, default=True)
+
+    def order(self, terms):
+        return 5
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump  # f(t₀, y₀) comes with the Jacobian at every step
+        x0, unflatten, n = _second_order_flatten(y0)
+        dtype = x0.dtype
+        h = jnp.asarray(t1 - t0, dtype)
+        hg = h * _KG
+
+        def f(t, x):
+            return _second_order_flatten(terms.vf(t, unflatten(x), args))[0]
+
+        def f_rows(x):  # the rows of q̈ (and Θ̂̇), and f itself as the auxiliary output
+            fx = f(t0, x)
+            return fx[n:], fx
+
+        # one Jacobian per step, (N − n, N); its primal is f(t₀, y₀), so no FSAL state is needed
+        G, f0 = jax.jacfwd(f_rows, has_aux=True)(x0)
+        Gq, Gr = G[:, :n], G[:, n:]
+        k = Gr.shape[0]
+        S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))
+        lu = _lu_unrolled(S)
+
+        def solve(r):  # W d = r with W = I − hγJ, J = [[0, I, 0], G]
+            r_q, r_r = r[:n], r[n:]
+            d_r = _lu_solve_unrolled(lu, r_r + hg * jnp.sum(Gq * r_q, axis=1))
+            return jnp.concatenate([r_q + hg * d_r[:n], d_r])
+
+        scale = self.atol + self.rtol * jnp.abs(x0)
+        rms = lambda v: jnp.sqrt(jnp.mean((v / scale) ** 2))  # noqa: E731
+        A, P, C = (jnp.asarray(a, dtype) for a in (_KA, _KP, _KC))
+
+        def stage(carry, i):
+            K, ok = carry
+            base = x0 + h * jnp.sum(A[i][:, None] * K, axis=0)
+            ti = t0 + C[i] * h
+
+            def newton(_, c):
+                kk, eta_prev, eta = c
+                d = -solve(kk - f(ti, base + hg * kk))
+                return kk + d, eta, rms(hg * d)
+
+            k0 = jnp.sum(P[i][:, None] * K, axis=0)
+            inf = jnp.asarray(jnp.inf, dtype)
+            kk, eta_prev, eta = jax.lax.fori_loop(0, self.newton_iterations, newton, (k0, inf, inf))
+            theta = eta / eta_prev
+            converged = (eta <= 1e-3 * self.kappa) | ((theta < 1) & (eta * theta / (1 - theta) <= self.kappa))
+            return (K.at[i].set(kk), ok & converged), None
+
+        K0 = jnp.zeros((7, x0.shape[0]), dtype).at[0].set(f0)
+        (K, ok), _ = jax.lax.scan(stage, (K0, jnp.asarray(True)), jnp.arange(1, 7))
+        y1 = x0 + h * jnp.sum(jnp.asarray(_KB, dtype)[:, None] * K, axis=0)
+        err = h * jnp.sum(jnp.asarray(_KB_ERR, dtype)[:, None] * K, axis=0)
+        if self.filter_error:
+            err = solve(err)
+        err = jnp.where(ok, err, jnp.inf)  # not converged: reject the step
+        f1 = K[6]  # stiffly accurate: the last stage derivative approximates f(t₁, y₁)
+        y0_t, y1_t = unflatten(x0), unflatten(y1)
+        dense = dict(y0=y0_t, y1=y1_t, k0=unflatten(h * f0), k1=unflatten(h * f1))
+        return y1_t, unflatten(err), dense, None, diffrax.RESULTS.successful

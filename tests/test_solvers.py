@@ -1,4 +1,5 @@
-"""The Rosenbrock solver Rodas4: its order, and the stiff robust loop against a reference solve."""
+"""The stiff solvers (Rodas4, ESDIRK5): order, stability, the tableau against an independent
+solve, and the stiff robust loop against a reference solve."""
 
 import jax
 
@@ -14,7 +15,7 @@ import pytest  # noqa: E402
 from hyriso_jax import config as hconfig  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
 from hyriso_jax.simulation import simulate  # noqa: E402
-from hyriso_jax.solvers import Rodas4  # noqa: E402
+from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Rodas4  # noqa: E402
 
 
 def _pendulum(t, y, args):
@@ -47,13 +48,97 @@ def robust_run():
     return with_horizon(rc, 1.0, 101)
 
 
-def test_robust_loop_rodas4_matches_tight_reference(robust_run):
+@pytest.fixture(scope="module")
+def robust_reference(robust_run):
     rc = robust_run
-    ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-10, atol=1e-12, max_steps=400_000))
+    return simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-10, atol=1e-12, max_steps=400_000))
+
+
+def test_robust_loop_rodas4_matches_tight_reference(robust_run, robust_reference):
+    rc, ref = robust_run, robust_reference
     tr = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="rodas4"))
     assert int(tr.status) == 0 and int(ref.status) == 0
     dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
     assert dev < 1e-5, dev
-    # the point of a stiff solver: far fewer steps than the explicit default
-    ex = simulate(rc.scenario, rc.solver)
+    # the point of a stiff solver: far fewer steps than an explicit one
+    ex = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="tsit5"))
     assert int(tr.n_steps) < int(ex.n_steps) / 3
+
+
+def _forced_oscillator(t, y, args):
+    """A nonlinear second-order system with an extra first-order state z (like Θ̂)."""
+    q, qd, z = y["q"], y["qd"], y["z"]
+    qdd = -jnp.sin(q) - 0.4 * qd + 0.3 * jnp.cos(t) + 0.2 * z[:1]
+    return {"q": qd, "qd": qdd, "z": jnp.stack([-z[0] + q[0] * qd[0], -0.5 * z[1] + z[0]])}
+
+
+_Y0 = {"q": jnp.array([1.0]), "qd": jnp.array([0.0]), "z": jnp.array([0.5, -0.2])}
+
+
+def test_esdirk5_converges_with_order_five():
+    term = diffrax.ODETerm(_forced_oscillator)
+    ref = diffrax.diffeqsolve(term, diffrax.Dopri8(), 0.0, 2.0, 1e-3, _Y0,
+                              stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-13), max_steps=100_000).ys
+    errs = []
+    for dt in (0.2, 0.1, 0.05):
+        y = diffrax.diffeqsolve(term, ESDIRK5(newton_iterations=6), 0.0, 2.0, dt, _Y0, max_steps=1000).ys
+        errs.append(max(float(jnp.max(jnp.abs(y[k][0] - ref[k][0]))) for k in ref))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 4.5), (errs, orders)
+
+
+def test_esdirk5_step_on_a_linear_system_equals_the_butcher_tableau_solve():
+    # y' = L y is solved exactly by the Newton iteration, so one step must equal the stage
+    # system (I − h A⊗L) K = 1⊗(L y₀), y₁ = y₀ + h (bᵀ⊗I) K solved densely (independent of
+    # the structured elimination, the unrolled LU and the predictors)
+    rng = np.random.default_rng(0)
+    n, m = 2, 3
+    N = 2 * n + m
+    L = rng.normal(size=(N, N))
+    L[:n] = 0.0
+    L[:n, n:2 * n] = np.eye(n)  # d q/dt = q̇
+    L[n:2 * n, n:2 * n] -= 50.0 * np.eye(n)  # a stiff damping
+    y0 = rng.normal(size=N)
+
+    def split(x):
+        return {"q": jnp.asarray(x[:n]), "qd": jnp.asarray(x[n:2 * n]), "z": jnp.asarray(x[2 * n:])}
+
+    def vf(t, y, args):
+        x = jnp.concatenate([y["q"], y["qd"], y["z"]])
+        return split(jnp.asarray(L) @ x)
+
+    h = 0.1
+    solver = ESDIRK5()
+    term = diffrax.ODETerm(vf)
+    y1, err, _, _, _ = solver.step(term, 0.0, h, split(y0), None, solver.init(term, 0.0, h, split(y0), None), False)
+    A = _KA + np.diag(np.r_[0.0, [_KG] * 6])
+    K = np.linalg.solve(np.eye(7 * N) - h * np.kron(A, L), np.kron(np.ones(7), L @ y0))
+    expect = y0 + h * np.kron(_KB, np.eye(N)) @ K
+    got = np.concatenate([np.asarray(y1[k]) for k in ("q", "qd", "z")])
+    np.testing.assert_allclose(got, expect, rtol=1e-11, atol=1e-12)
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in err.values())  # converged: a finite estimate
+
+
+def test_esdirk5_is_stable_far_beyond_explicit_limits():
+    # q̈ = −1e6 (q̇ − cos t): q̇ follows cos t within 1e-6, q = sin t; explicit methods need h < ~3e-6
+    term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -1e6 * (y["qd"] - jnp.cos(t))})
+    y0 = {"q": jnp.array([0.0]), "qd": jnp.array([1.0])}
+    sol = diffrax.diffeqsolve(term, ESDIRK5(), 0.0, 1.0, 0.05, y0, max_steps=100)
+    assert abs(float(sol.ys["q"][0, 0]) - np.sin(1.0)) < 1e-6
+    assert abs(float(sol.ys["qd"][0, 0]) - np.cos(1.0)) < 1e-5
+
+
+def test_esdirk5_needs_a_second_order_state():
+    term = diffrax.ODETerm(_pendulum)
+    with pytest.raises(TypeError, match="'q' and 'qd'"):
+        diffrax.diffeqsolve(term, ESDIRK5(), 0.0, 1.0, 0.1, jnp.array([1.0, 0.0]))
+
+
+def test_robust_loop_esdirk5_matches_tight_reference(robust_run, robust_reference):
+    rc, ref = robust_run, robust_reference
+    tr = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="esdirk5"))
+    assert int(tr.status) == 0
+    dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
+    assert dev < 1e-5, dev
+    ex = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="tsit5"))
+    assert int(tr.n_steps) < int(ex.n_steps) / 5
