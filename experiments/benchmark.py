@@ -152,15 +152,18 @@ def _scipy_solve(rc, rtol, atol):
 def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, kinds: list[str], loop_n: int,
                 scipy_n: int) -> dict:
     out = {}
-    for kind in kinds:
+    for entry in kinds:
+        kind, _, solver = entry.partition(":")  # "robust:tsit5": the robust loop on another solver
         rc = _circle_run(kind, horizon)
+        if solver:
+            rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, solver=solver), rc.source)
         robot = rc.scenario.plant
         model = make_uncertainty(robot, default={"dist": "uniform_rel", "rel": 0.2})
         ctrls = {kind: rc.scenario.controller}
         rows = []
         # the horizon is a numeric leaf: a 0.1 s run of the same structure compiles the program
         short = eqx.tree_at(lambda s: s.t1, rc.scenario, jnp.asarray(0.1, rc.scenario.t1.dtype))
-        for B in batch_sizes[kind]:
+        for B in batch_sizes[entry]:
             idx = np.arange(B)
             t0 = time.perf_counter()
             jax.block_until_ready(batch_metrics(short, ctrls, model, 0, idx, rc.solver))
@@ -199,7 +202,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         for row in rows:
             row["speedup_vs_lsoda"] = scipy_per / row["per_sample_s"]
             row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
-        out[kind] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per,
+        out[f"{kind} ({rc.solver.solver})" if solver else kind] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per,
                      "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": rc.solver.solver,
                      "rtol": rc.solver.rtol, "atol": rc.solver.atol}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
@@ -253,9 +256,10 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
         rc = _circle_run(kind, horizon)
         rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, n_save=int(horizon * 100) + 1), rc.source)
         ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
-        cands = [("tsit5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7)]
+        cands = [("tsit5", 1e-6, 1e-8), ("esdirk5", 1e-6, 1e-8)]
         if not quick:
-            cands += [("dopri5", 1e-6, 1e-8), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6), ("kvaerno5", 1e-6, 1e-8)]
+            cands += [("dopri5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6),
+                      ("kvaerno5", 1e-6, 1e-8), ("esdirk5", 1e-5, 1e-7)]
         for solver, rtol, atol in cands:
             cfg = dataclasses.replace(rc.solver, solver=solver, rtol=rtol, atol=atol, max_steps=400_000)
             tr = jax.block_until_ready(simulate(rc.scenario, cfg))
@@ -367,10 +371,12 @@ def main(argv=None):
     p.add_argument("--fresh", action="store_true", help="drop the sections of an earlier benchmark.json that are not run now")
     p.add_argument("--quick", action="store_true", help="tiny sizes and horizons (CI smoke)")
     p.add_argument("--batch-sizes", default="1,16,64,256,1024")
-    p.add_argument("--robust-batch-sizes", default="1,16,64,256",
-                   help="B for the robust controller (its 24 s circle takes ~30 k steps: B = 1024 runs for long)")
+    p.add_argument("--robust-batch-sizes", default="1,16,64,256,1024", help="B for the robust controller")
+    p.add_argument("--explicit-batch-sizes", default="1,64",
+                   help="B for 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the 24 s circle)")
     p.add_argument("--horizon", type=float, default=24.0)
-    p.add_argument("--controllers", default="adaptive,robust")
+    p.add_argument("--controllers", default="adaptive,robust,robust:tsit5",
+                   help="controller kinds of the batch section; 'kind:solver' overrides the config's solver")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
     p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
@@ -381,8 +387,8 @@ def main(argv=None):
         p.error(f"--sections: unknown {unknown}; allowed: {list(ALL_SECTIONS)}")
     horizon = 1.0 if args.quick else args.horizon
     parse = lambda text: [int(x) for x in text.split(",")]  # noqa: E731
-    sizes = {"adaptive": [2], "robust": [2]} if args.quick else {"adaptive": parse(args.batch_sizes),
-                                                                  "robust": parse(args.robust_batch_sizes)}
+    sizes = {"adaptive": parse(args.batch_sizes), "robust": parse(args.robust_batch_sizes)}
+    sizes = {c: [2] if args.quick else sizes.get(c, parse(args.explicit_batch_sizes)) for c in args.controllers.split(",")}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}
     out = Path(args.out)

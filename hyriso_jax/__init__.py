@@ -48,7 +48,8 @@ from .references import Circle, Reference, SetPoint, Waypoints, paper_circle, pa
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 from .disturbances import ForceFunction, StepForce, TipForce
 from .controllers import KINDS, Controller, make_controller, paper_controller
-from .simulation import SOLVERS, STATUS, Scenario, SolverConfig, Trajectory, simulate
+from .simulation import SOLVERS, STATUS, Scenario, SolverConfig, Trajectory, simulate, solver_for
+from .solvers import ESDIRK5, Rodas4
 from .metrics import run_metrics
 from .uncertainty import UncertaintyModel, make_uncertainty, sample_key
 from .batch import batch_metrics

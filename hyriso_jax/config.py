@@ -395,8 +395,10 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
 def default_solver(kind: str) -> str:
     """The solver a controller kind uses unless the config says otherwise (see the README):
     ESDIRK5 for the stiff robust loop (its boundary layer ρ/ε bounds explicit steps), Tsit5
-    otherwise."""
-    return "esdirk5" if kind == "robust" else "tsit5"
+    otherwise (``simulation.solver_for("auto", kind)``)."""
+    from .simulation import solver_for
+
+    return solver_for("auto", kind)
 
 
 def load_run(path: str | Path) -> RunConfig:

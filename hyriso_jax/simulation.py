@@ -39,7 +39,7 @@ from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
-SOLVERS = ("tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
+SOLVERS = ("auto", "tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
 
 
 class Scenario(eqx.Module):
@@ -73,7 +73,8 @@ class Scenario(eqx.Module):
 class SolverConfig:
     """Static configuration of the solve (changing it recompiles).
 
-    ``solver`` one of ``SOLVERS``; ``n_save`` points on the uniform save grid; ``checkpoints``
+    ``solver`` one of ``SOLVERS`` (``"auto"``: per controller kind, see :func:`solver_for`, so
+    that one sweep runs each of its controllers on its own solver); ``n_save`` points on the uniform save grid; ``checkpoints``
     only matters when the solve is differentiated (``diffrax.RecursiveCheckpointAdjoint``: None
     = O(log max_steps) checkpoints and recomputation; more checkpoints = less recomputation
     and more memory, see ``hyriso_jax.tune``).
@@ -194,24 +195,32 @@ class Trajectory(eqx.Module):
     n_rejected: Int[Array, ""]
 
 
-def _solver(config: SolverConfig):
-    if config.solver == "rodas4":
+def solver_for(name: str, kind: str) -> str:
+    """The solver ``name`` stands for under a controller of ``kind``: ``"auto"`` is ESDIRK5 for
+    the stiff robust loop (boundary layer ρ/ε) and Tsit5 for every other loop."""
+    if name != "auto":
+        return name
+    return "esdirk5" if kind == "robust" else "tsit5"
+
+
+def _solver(config: SolverConfig, kind: str):
+    """The diffrax solver of ``config`` for a loop under a controller of ``kind``."""
+    name = solver_for(config.solver, kind)
+    if name == "rodas4":
         from .solvers import Rodas4
 
         return Rodas4()
-    if config.solver == "esdirk5":
+    if name == "esdirk5":
         from .solvers import ESDIRK5
 
         return ESDIRK5(rtol=config.rtol, atol=config.atol)
-    if config.solver in ("kvaerno5", "kvaerno3"):
+    if name in ("kvaerno5", "kvaerno3"):
         import optimistix as optx
 
         root = optx.Newton(rtol=config.rtol, atol=config.atol)
-        cls = diffrax.Kvaerno5 if config.solver == "kvaerno5" else diffrax.Kvaerno3
+        cls = diffrax.Kvaerno5 if name == "kvaerno5" else diffrax.Kvaerno3
         return cls(root_finder=root)
-    return {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[
-        config.solver
-    ]()
+    return {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[name]()
 
 
 def _jump_times(sc: Scenario, extra=()) -> Array | None:
@@ -250,7 +259,7 @@ def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
     events = _events(config)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field_jit),
-        _solver(config),
+        _solver(config, sc.controller.kind),
         t0,
         sc.t1,
         config.dt0,

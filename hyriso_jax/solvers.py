@@ -182,15 +182,19 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
     """Kværnø's ESDIRK 5(4) with a simplified Newton iteration that exploits the closed loop's
     second-order structure, for the stiff robust loop.
 
-    * One Jacobian per step (``jax.jacfwd`` of the vector field at the step's start; only the
-      rows of q̈ and Θ̂̇ are new, since ``∂q̇/∂(q, q̇) = (0, I)``).
+    * One Jacobian per step (forward differences of the vector field at the step's start, in
+      one vmapped call; only the rows of q̈ and Θ̂̇ are used, since ``∂q̇/∂(q, q̇) = (0, I)``).
     * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
       once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
     * A fixed number of iterations per stage (``lax.scan``: no batched while-loop, reverse-mode
       differentiable); a stage that has not converged by then (contraction rate θ ≥ 1, or the
-      estimated remaining error θ/(1−θ)·‖Δ‖ above ``kappa`` in the error norm) rejects the
-      step, and the step-size controller retries with a smaller one.
+      estimated remaining error θ/(1−θ)·‖Δ‖ above ``kappa`` in the error norm of the step-size
+      controller) rejects the step, and the controller retries with a smaller one.  The
+      default κ = 10 is loose by the usual standards (0.01–0.1): near the robust law's switch
+      ‖Y₂ᵀs‖ = ε the Jacobian changes abruptly and the iteration contracts slowly, and a strict
+      κ rejects many good steps (robust circle, 24 s: 3 300 steps at κ = 0.1, 1 800 at κ = 1,
+      1 240 at κ = 10, each within 4e-7 m of a 1e-11 reference, see tests/test_solvers.py).
     * The error estimate ``W⁻¹(y₁ − ŷ₁)`` (``filter_error``) keeps the stiff components from
       inflating it (Hairer & Wanner, Solving ODEs II, Sec. IV.8).
 
@@ -203,7 +207,7 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
     rtol: float = eqx.field(static=True, default=1e-6)
     atol: float = eqx.field(static=True, default=1e-8)
     newton_iterations: int = eqx.field(static=True, default=3)
-    kappa: float = eqx.field(static=True, default=0.1)
+    kappa: float = eqx.field(static=True, default=10.0)
     filter_error: bool = eqx.field(static=True, default=True)
 
     def order(self, terms):
@@ -225,12 +229,14 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         def f(t, x):
             return _second_order_flatten(terms.vf(t, unflatten(x), args))[0]
 
-        def f_rows(x):  # the rows of q̈ (and Θ̂̇), and f itself as the auxiliary output
-            fx = f(t0, x)
-            return fx[n:], fx
-
-        # one Jacobian per step, (N − n, N); its primal is f(t₀, y₀), so no FSAL state is needed
-        G, f0 = jax.jacfwd(f_rows, has_aux=True)(x0)
+        # one Jacobian per step by forward differences, f at y₀ and at y₀ + δᵢeᵢ in one vmapped
+        # call (cheaper to run and to compile than jacfwd's JVPs; J only sets the Newton
+        # iteration's contraction, not the solution it converges to, so it carries no gradient)
+        delta = jnp.sqrt(jnp.finfo(dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
+        X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
+        F = jax.vmap(lambda x: f(t0, x))(X)
+        f0 = F[0]
+        G = jax.lax.stop_gradient(((F[1:, n:] - f0[None, n:]) / delta[:, None]).T)  # rows of q̈ (and Θ̂̇): (N − n, N)
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]
         S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))

@@ -142,3 +142,16 @@ def test_robust_loop_esdirk5_matches_tight_reference(robust_run, robust_referenc
     assert dev < 1e-5, dev
     ex = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="tsit5"))
     assert int(tr.n_steps) < int(ex.n_steps) / 5
+
+
+def test_auto_solver_picks_per_controller_kind():
+    from hyriso_jax.config import default_solver
+    from hyriso_jax.simulation import SolverConfig, _solver
+
+    auto = SolverConfig(solver="auto")
+    assert isinstance(_solver(auto, "robust"), ESDIRK5)
+    for kind in ("adaptive", "exact", "nominal"):
+        assert isinstance(_solver(auto, kind), diffrax.Tsit5)
+        assert default_solver(kind) == "tsit5"
+    assert default_solver("robust") == "esdirk5"
+    assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), diffrax.Tsit5)  # a named solver is kept
