@@ -149,8 +149,19 @@ def _scipy_solve(rc, rtol, atol):
     return wall, q_end, sol.nfev, sol.status
 
 
+def _release_compiled():
+    """Drop JAX's caches of compiled programs between benchmark rows that never reuse them: each
+    XLA:CPU executable holds memory maps, and a few dozen large ones in one process exhaust
+    vm.max_map_count (65 530 here; LLVM then fails with "Cannot allocate memory")."""
+    import gc
+
+    jax.clear_caches()
+    gc.collect()
+
+
 def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, kinds: list[str], loop_n: int,
-                scipy_n: int) -> dict:
+                scipy_n: int, save=lambda out: None) -> dict:
+    """``save(partial)`` is called after each controller, so an interrupted run keeps those."""
     out = {}
     for entry in kinds:
         kind, _, solver = entry.partition(":")  # "robust:tsit5": the robust loop on another solver
@@ -176,6 +187,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
                          "samples_per_s": B / wall, "max_steps": int(steps.max()), "mean_steps": float(steps.mean()),
                          "failed": int((np.asarray(res[kind]["status"]) != 0).sum())})
             print(f"  {kind} B={B:5d}: {wall:8.2f}s  {B / wall:8.2f} samples/s  steps mean {steps.mean():.0f} max {steps.max()}", flush=True)
+            _release_compiled()
         # Python loop of single solves (what a user writes without vmap): B = 1 calls
         from hyriso_jax.runner import execute
 
@@ -202,10 +214,12 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         for row in rows:
             row["speedup_vs_lsoda"] = scipy_per / row["per_sample_s"]
             row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
-        out[f"{kind} ({rc.solver.solver})" if solver else kind] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per,
-                     "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": rc.solver.solver,
+        out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per,
+                     "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": hj.solver_for(rc.solver.solver, kind),
                      "rtol": rc.solver.rtol, "atol": rc.solver.atol}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
+        _release_compiled()
+        save(out)
     return out
 
 
@@ -268,11 +282,25 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
             rows.append({"controller": kind, "solver": solver, "rtol": rtol, "atol": atol, "steps": int(tr.n_steps),
                          "rejected": int(tr.n_rejected), "wall_s": wall, "max_tip_deviation_m": dev, "status": int(tr.status)})
             print(f"  {kind:8s} {solver:8s} rtol {rtol:g}: {int(tr.n_steps):6d} steps {wall:7.2f}s  tip dev {dev:.2e}", flush=True)
+            _release_compiled()
     return rows
 
 
 _TUNING_CHILD = r"""
 import json, resource, sys, time, dataclasses
+
+
+def peak_rss_mb():
+    # VmHWM: this process's own high-water mark.  ru_maxrss is not: Linux carries it over
+    # fork + execve, so a child of a large parent reports the parent's RSS (that is how all rows
+    # of an earlier run showed the same 3254 MB).
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np, equinox as eqx, jax.numpy as jnp
@@ -293,7 +321,7 @@ loss = out[0] if mode == "forward" else out[0][0]
 per = out[1][1] if mode == "forward" else out[0][1][1]
 print(json.dumps({"mode": mode, "compile_plus_first_s": first, "wall_s": min(times), "loss": float(loss),
                   "mean_steps": float(np.mean(per["n_steps"])), "max_steps": int(np.max(per["n_steps"])),
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "peak_rss_mb": peak_rss_mb()}))
 """
 
 
@@ -420,9 +448,12 @@ def main(argv=None):
         save()
     if "batch" in sections:
         print("batch:", flush=True)
-        res["batch"] = bench_batch(args.quick, sizes, horizon, args.controllers.split(","),
-                                   1 if args.quick else args.loop_samples, 1 if args.quick else args.scipy_samples)
-        save()
+        def save_batch(partial):
+            res["batch"] = partial
+            save()
+
+        bench_batch(args.quick, sizes, horizon, args.controllers.split(","), 1 if args.quick else args.loop_samples,
+                    1 if args.quick else args.scipy_samples, save_batch)
     if "tuning" in sections:
         print("tuning:", flush=True)
         res["tuning"] = bench_tuning(2 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),

@@ -57,6 +57,8 @@ class Part:
 
 
 def parse_args(argv):
+    from hyriso_jax.simulation import SOLVERS
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder (default reproduction/)")
     ap.add_argument("--quick", action="store_true", help="CI smoke run: 4 samples, short horizons (a few minutes)")
@@ -65,6 +67,9 @@ def parse_args(argv):
                     help="plants per ablation sweep (default min(samples, 200)); the first ones of the claim sweeps")
     ap.add_argument("--chunk", type=int, default=None, help="plants per compiled batch (default 64; quick 4; a multiple of the device count uses every device)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solver", default="tsit5", choices=SOLVERS,
+                    help="solver of every sweep (default tsit5, as in the committed study; 'auto' runs the robust "
+                         "controller on ESDIRK5, several times faster, with results within the tolerance)")
     ap.add_argument("--circle-horizon", type=float, default=None)
     ap.add_argument("--lines-horizon", type=float, default=None)
     ap.add_argument("--ablation-horizon", type=float, default=None)
@@ -162,7 +167,9 @@ def sweep_config(part: Part, runs, a):
         solver = runs["lines_adaptive"].solver
         h_max = a.horizon["lines"]
     n_save = QUICK["n_save"] if a.quick else int(round(SAVE_RATE * h_max)) + 1
-    solver = dataclasses.replace(solver, n_save=n_save)  # one n_save per family: one compile per structure
+    # one n_save per family: one compile per structure; one solver for both controllers unless
+    # --solver auto (the committed N = 1000 study ran both on Tsit5)
+    solver = dataclasses.replace(solver, n_save=n_save, solver=a.solver)
     sc = dataclasses.replace(sc, t1=jnp.asarray(part.horizon, sc.t1.dtype))
     robot = sc.plant
     ctrls = study.study_controllers(robot, **({"feedforward": False} if fam == "circle_ff" else {}))

@@ -377,8 +377,6 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
     _check_keys(f"{src}: solver", solver_kw, _SOLVER_KEYS)
     if "solver" in solver_kw and solver_kw["solver"] not in SOLVERS:
         raise ConfigError(f"{src}: solver.solver: unknown {solver_kw['solver']!r}; allowed: {list(SOLVERS)}")
-    if "solver" not in solver_kw:
-        solver_kw["solver"] = default_solver(controller.kind)
     try:
         solver = SolverConfig(**solver_kw)
     except (TypeError, ValueError) as exc:
@@ -390,15 +388,6 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         subtasks=tuple(subtasks), disturbance=disturbance, obstacles=obstacles, limits=limits,
     )
     return RunConfig(data.get("name", Path(src).stem), scenario, solver, src)
-
-
-def default_solver(kind: str) -> str:
-    """The solver a controller kind uses unless the config says otherwise (see the README):
-    ESDIRK5 for the stiff robust loop (its boundary layer ρ/ε bounds explicit steps), Tsit5
-    otherwise (``simulation.solver_for("auto", kind)``)."""
-    from .simulation import solver_for
-
-    return solver_for("auto", kind)
 
 
 def load_run(path: str | Path) -> RunConfig:

@@ -19,7 +19,7 @@ import numpy as np
 from .config import RunConfig
 from .kinematics import robot_shape
 from .metrics import run_metrics, status_name
-from .simulation import Scenario, SolverConfig, Trajectory, simulate
+from .simulation import Scenario, SolverConfig, Trajectory, simulate, solver_for
 
 
 @dataclasses.dataclass
@@ -54,7 +54,7 @@ def execute(rc: RunConfig) -> RunResult:
     metrics = {k: (v.item() if v.ndim == 0 else v) for k, v in metrics.items()}
     metrics["status_name"] = status_name(metrics["status"])
     metrics["wall_s"] = wall
-    metrics["solver"] = rc.solver.solver
+    metrics["solver"] = solver_for(rc.solver.solver, rc.scenario.controller.kind)
     return RunResult(rc.name, traj, metrics, wall, rc.solver)
 
 

@@ -80,7 +80,7 @@ class SolverConfig:
     and more memory, see ``hyriso_jax.tune``).
     """
 
-    solver: str = "tsit5"
+    solver: str = "auto"
     rtol: float = 1e-6
     atol: float = 1e-8
     max_steps: int = 200_000

@@ -119,13 +119,16 @@ def test_esdirk5_step_on_a_linear_system_equals_the_butcher_tableau_solve():
     assert all(np.all(np.isfinite(np.asarray(v))) for v in err.values())  # converged: a finite estimate
 
 
-def test_esdirk5_is_stable_far_beyond_explicit_limits():
+@pytest.mark.parametrize("dtype, tol", [(jnp.float64, 1e-6), (jnp.float32, 1e-5)])
+def test_esdirk5_is_stable_far_beyond_explicit_limits(dtype, tol):
     # q̈ = −1e6 (q̇ − cos t): q̇ follows cos t within 1e-6, q = sin t; explicit methods need h < ~3e-6
     term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -1e6 * (y["qd"] - jnp.cos(t))})
-    y0 = {"q": jnp.array([0.0]), "qd": jnp.array([1.0])}
-    sol = diffrax.diffeqsolve(term, ESDIRK5(), 0.0, 1.0, 0.05, y0, max_steps=100)
-    assert abs(float(sol.ys["q"][0, 0]) - np.sin(1.0)) < 1e-6
-    assert abs(float(sol.ys["qd"][0, 0]) - np.cos(1.0)) < 1e-5
+    y0 = {"q": jnp.array([0.0], dtype), "qd": jnp.array([1.0], dtype)}
+    sol = diffrax.diffeqsolve(term, ESDIRK5(), jnp.asarray(0.0, dtype), jnp.asarray(1.0, dtype),
+                              jnp.asarray(0.05, dtype), y0, max_steps=100)
+    assert sol.ys["q"].dtype == dtype  # float32 stays float32 (the GPU path)
+    assert abs(float(sol.ys["q"][0, 0]) - np.sin(1.0)) < tol
+    assert abs(float(sol.ys["qd"][0, 0]) - np.cos(1.0)) < 10 * tol
 
 
 def test_esdirk5_needs_a_second_order_state():
@@ -136,7 +139,8 @@ def test_esdirk5_needs_a_second_order_state():
 
 def test_robust_loop_esdirk5_matches_tight_reference(robust_run, robust_reference):
     rc, ref = robust_run, robust_reference
-    tr = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="esdirk5"))
+    assert rc.solver.solver == "auto"  # the config's default: ESDIRK5 for the robust controller
+    tr = simulate(rc.scenario, rc.solver)
     assert int(tr.status) == 0
     dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
     assert dev < 1e-5, dev
@@ -145,13 +149,14 @@ def test_robust_loop_esdirk5_matches_tight_reference(robust_run, robust_referenc
 
 
 def test_auto_solver_picks_per_controller_kind():
-    from hyriso_jax.config import default_solver
     from hyriso_jax.simulation import SolverConfig, _solver
 
-    auto = SolverConfig(solver="auto")
+    auto = SolverConfig()
+    assert auto.solver == "auto"
     assert isinstance(_solver(auto, "robust"), ESDIRK5)
     for kind in ("adaptive", "exact", "nominal"):
         assert isinstance(_solver(auto, kind), diffrax.Tsit5)
-        assert default_solver(kind) == "tsit5"
-    assert default_solver("robust") == "esdirk5"
     assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), diffrax.Tsit5)  # a named solver is kept
+    # a run config that names no solver gets "auto", so a sweep's robust controller is not put
+    # on the explicit solver of its (adaptive) nominal run
+    assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver == "auto"
