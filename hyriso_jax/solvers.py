@@ -1,9 +1,14 @@
-"""A linearly implicit (Rosenbrock) solver for the stiff robust loop, as a diffrax solver.
+"""Stiff solvers for the robust loop, as diffrax solvers: ``ESDIRK5`` (the default of the robust
+controller, see ``simulation.solver_for``) and the Rosenbrock method ``Rodas4``.
 
 The robust law's boundary layer (gain ρ/ε) puts closed-loop eigenvalues at −1e3 … −1e4, so
-explicit solvers are stability-bound (tens of thousands of tiny steps), while fully implicit
-ones (Kvaerno5 with a Newton root finder) pay for nonlinear iterations at every stage.  A
-Rosenbrock method needs one Jacobian and one LU factorisation per step and no iterations.
+explicit solvers are stability-bound (tens of thousands of tiny steps), while diffrax's fully
+implicit ones (Kvaerno5 with a Newton root finder) pay for a Jacobian and an LU factorisation
+at every Newton iteration.  ``ESDIRK5`` keeps the implicit stages but needs one Jacobian and one
+small unrolled factorisation per step.  A Rosenbrock method needs one Jacobian and one LU
+factorisation per step and no iterations, but its order relies on an exact, smooth Jacobian;
+across the robust law's switch at ‖Y₂ᵀs‖ = ε it is neither, probably why Rodas4 needs 12 690
+steps at rtol 1e-6 on the robust circle against ESDIRK5's 1 238 (the benchmark's solvers section).
 
 ``Rodas4`` is the 6-stage, order-4, stiffly accurate and L-stable method of Hairer & Wanner
 (Solving ODEs II, 2nd ed., Sec. IV.7, coefficients of their code RODAS), with its embedded

@@ -160,3 +160,21 @@ def test_auto_solver_picks_per_controller_kind():
     # a run config that names no solver gets "auto", so a sweep's robust controller is not put
     # on the explicit solver of its (adaptive) nominal run
     assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver == "auto"
+
+
+def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
+    # d q(1)/dk through the solve (RecursiveCheckpointAdjoint, as the tuner uses it) for
+    # q̈ = −k (q̇ − cos t) − q: the Jacobian inside the step carries no gradient, the Newton
+    # iterations do, so the derivative of the converged stages is still the implicit one
+    def final_q(k):
+        term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -a * (y["qd"] - jnp.cos(t)) - y["q"]})
+        y0 = {"q": jnp.array([0.0]), "qd": jnp.array([0.0])}  # (q, q̇) = (sin t, cos t) only after a k-dependent transient
+        sol = diffrax.diffeqsolve(term, ESDIRK5(rtol=1e-10, atol=1e-12), 0.0, 1.0, 0.01, y0, args=k, max_steps=4000,
+                                  stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12),
+                                  adjoint=diffrax.RecursiveCheckpointAdjoint())
+        return sol.ys["q"][0, 0]
+
+    k, h = jnp.asarray(20.0), 1e-2
+    g = float(jax.grad(final_q)(k))
+    fd = (float(final_q(k + h)) - float(final_q(k - h))) / (2 * h)
+    assert np.isfinite(g) and abs(g) > 1e-4 and abs(g - fd) <= 1e-4 * abs(fd), (g, fd)
