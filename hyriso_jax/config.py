@@ -501,7 +501,7 @@ _GAIN_KEYS = {"shape", "low", "high"}
 _OBJ_KEYS = {"transient", "w_error", "w_effort", "w_collision", "margin", "w_failure"}
 _OPT_KEYS = {"steps", "learning_rate", "schedule", "warmup", "clip", "patience", "min_delta", "checkpoint_every",
              "max_bad_steps"}
-_TUNE_SOLVER_KEYS = {"max_steps", "checkpoints"}
+_TUNE_SOLVER_KEYS = {"solver", "max_steps", "checkpoints"}
 
 
 def load_tune(path: str | Path):

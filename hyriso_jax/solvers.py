@@ -30,6 +30,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
 _GAMMA = 0.25
@@ -192,14 +193,18 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
     * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
       once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
-    * A fixed number of iterations per stage (``lax.scan``: no batched while-loop, reverse-mode
-      differentiable); a stage that has not converged by then (contraction rate θ ≥ 1, or the
+    * A fixed number of iterations per stage (``lax.fori_loop`` with static bounds, i.e. a scan,
+      inside a ``lax.scan`` over the stages: no batched while-loop, reverse-mode differentiable); a stage that has not converged by then (contraction rate θ ≥ 1, or the
       estimated remaining error θ/(1−θ)·‖Δ‖ above ``kappa`` in the error norm of the step-size
-      controller) rejects the step, and the controller retries with a smaller one.  The
+      controller, unless the last correction ‖Δ‖ is already below max(κ/1000, 10·ε_mach/rtol))
+      rejects the step,
+      and the controller retries with a smaller one (with a constant step size the solve stops
+      with a non-convergence result).  The
       default κ = 10 is loose by the usual standards (0.01–0.1): near the robust law's switch
       ‖Y₂ᵀs‖ = ε the Jacobian changes abruptly and the iteration contracts slowly, and a strict
-      κ rejects many good steps (robust circle, 24 s: 3 300 steps at κ = 0.1, 1 800 at κ = 1,
-      1 240 at κ = 10, each within 4e-7 m of a 1e-11 reference, see tests/test_solvers.py).
+      κ rejects many good steps (one trajectory of the robust circle, 24 s, rtol 1e-6: 3 300
+      steps at κ = 0.1, 1 800 at κ = 1, 1 240 at κ = 10, each within 4e-7 m of a Dopri8 solve at
+      rtol 1e-11; Tsit5 at rtol 1e-6 stays within 3e-9 m).
     * The error estimate ``W⁻¹(y₁ − ŷ₁)`` (``filter_error``) keeps the stiff components from
       inflating it (Hairer & Wanner, Solving ODEs II, Sec. IV.8).
 
@@ -214,6 +219,11 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
     newton_iterations: int = eqx.field(static=True, default=3)
     kappa: float = eqx.field(static=True, default=10.0)
     filter_error: bool = eqx.field(static=True, default=True)
+
+    def __check_init__(self):
+        if self.newton_iterations < 2:
+            raise ValueError(f"ESDIRK5.newton_iterations: need at least 2 (the convergence test compares the last "
+                             f"two corrections), got {self.newton_iterations}")
 
     def order(self, terms):
         return 5
@@ -238,6 +248,7 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         # call (cheaper to run and to compile than jacfwd's JVPs; J only sets the Newton
         # iteration's contraction, not the solution it converges to, so it carries no gradient)
         delta = jnp.sqrt(jnp.finfo(dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
+        delta = (x0 + delta) - x0  # the step actually taken in floating point
         X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
         F = jax.vmap(lambda x: f(t0, x))(X)
         f0 = F[0]
@@ -253,13 +264,18 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
             return jnp.concatenate([r_q + hg * d_r[:n], d_r])
 
         scale = self.atol + self.rtol * jnp.abs(x0)
-        rms = lambda v: jnp.sqrt(jnp.mean((v / scale) ** 2))  # noqa: E731
+        # the convergence measure only decides accept/reject: no gradient (and no 0·∞ at a zero update)
+        rms = lambda v: jnp.sqrt(jnp.mean((jax.lax.stop_gradient(v) / scale) ** 2))  # noqa: E731
         A, P, C = (jnp.asarray(a, dtype) for a in (_KA, _KP, _KC))
+        # corrections this small count as converged even if they no longer contract: κ/1000, or
+        # the rounding floor of the dtype at this rtol (as RADAU5's 10·uround/rtol; float32 at
+        # rtol 1e-6 stagnates at about 0.1 in the error norm)
+        floor = max(1e-3 * self.kappa, 10 * float(jnp.finfo(dtype).eps) / self.rtol)
 
         def stage(carry, i):
             K, ok = carry
             base = x0 + h * jnp.sum(A[i][:, None] * K, axis=0)
-            ti = t0 + C[i] * h
+            ti = jnp.where(C[i] == 1, t1, t0 + C[i] * h)  # exactly t₁ for c = 1 (a step may end at a jump)
 
             def newton(_, c):
                 kk, eta_prev, eta = c
@@ -270,7 +286,7 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
             inf = jnp.asarray(jnp.inf, dtype)
             kk, eta_prev, eta = jax.lax.fori_loop(0, self.newton_iterations, newton, (k0, inf, inf))
             theta = eta / eta_prev
-            converged = (eta <= 1e-3 * self.kappa) | ((theta < 1) & (eta * theta / (1 - theta) <= self.kappa))
+            converged = (eta <= floor) | ((theta < 1) & (eta * theta / (1 - theta) <= self.kappa))
             return (K.at[i].set(kk), ok & converged), None
 
         K0 = jnp.zeros((7, x0.shape[0]), dtype).at[0].set(f0)
@@ -283,4 +299,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         f1 = K[6]  # stiffly accurate: the last stage derivative approximates f(t₁, y₁)
         y0_t, y1_t = unflatten(x0), unflatten(y1)
         dense = dict(y0=y0_t, y1=y1_t, k0=unflatten(h * f0), k1=unflatten(h * f1))
-        return y1_t, unflatten(err), dense, None, diffrax.RESULTS.successful
+        # a rejected step's result is ignored by diffrax; an accepted one that did not converge
+        # (only possible with a constant step size) ends the solve instead of passing silently
+        result = diffrax.RESULTS.where(ok, diffrax.RESULTS.successful,
+                                       diffrax.RESULTS.promote(optx.RESULTS.nonlinear_divergence))
+        return y1_t, unflatten(err), dense, None, result
