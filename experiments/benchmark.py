@@ -150,9 +150,11 @@ def _scipy_solve(rc, rtol, atol):
 
 
 def _release_compiled():
-    """Drop JAX's caches of compiled programs between benchmark rows that never reuse them: each
-    XLA:CPU executable holds memory maps, and a few dozen large ones in one process exhaust
-    vm.max_map_count (65 530 here; LLVM then fails with "Cannot allocate memory")."""
+    """Drop JAX's caches of compiled programs between benchmark rows that never reuse them.
+
+    A run that kept them died after ~30 large programs with LLVM's "Cannot allocate memory"
+    while gigabytes were free; each XLA:CPU executable holds memory maps, so the likely limit is
+    vm.max_map_count (65 530 here).  With this release the same run completed."""
     import gc
 
     jax.clear_caches()

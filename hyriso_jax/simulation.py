@@ -74,10 +74,11 @@ class SolverConfig:
     """Static configuration of the solve (changing it recompiles).
 
     ``solver`` one of ``SOLVERS`` (``"auto"``: per controller kind, see :func:`solver_for`, so
-    that one sweep runs each of its controllers on its own solver); ``n_save`` points on the uniform save grid; ``checkpoints``
-    only matters when the solve is differentiated (``diffrax.RecursiveCheckpointAdjoint``: None
-    = O(log max_steps) checkpoints and recomputation; more checkpoints = less recomputation
-    and more memory, see ``hyriso_jax.tune``).
+    that one sweep runs each of its controllers on its own solver); ``n_save`` points on the
+    uniform save grid; ``checkpoints`` only matters when the solve is differentiated
+    (``diffrax.RecursiveCheckpointAdjoint``: None = O(log max_steps) checkpoints and
+    recomputation; more checkpoints = less recomputation and more memory, see
+    ``hyriso_jax.tune``).
     """
 
     solver: str = "auto"
