@@ -194,17 +194,17 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
       once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
     * A fixed number of iterations per stage (``lax.fori_loop`` with static bounds, i.e. a scan,
-      inside a ``lax.scan`` over the stages: no batched while-loop, reverse-mode differentiable); a stage that has not converged by then (contraction rate θ ≥ 1, or the
-      estimated remaining error θ/(1−θ)·‖Δ‖ above ``kappa`` in the error norm of the step-size
-      controller, unless the last correction ‖Δ‖ is already below max(κ/1000, 10·ε_mach/rtol))
-      rejects the step,
-      and the controller retries with a smaller one (with a constant step size the solve stops
-      with a non-convergence result).  The
-      default κ = 10 is loose by the usual standards (0.01–0.1): near the robust law's switch
-      ‖Y₂ᵀs‖ = ε the Jacobian changes abruptly and the iteration contracts slowly, and a strict
-      κ rejects many good steps (one trajectory of the robust circle, 24 s, rtol 1e-6: 3 300
-      steps at κ = 0.1, 1 800 at κ = 1, 1 240 at κ = 10, each within 4e-7 m of a Dopri8 solve at
-      rtol 1e-11; Tsit5 at rtol 1e-6 stays within 3e-9 m).
+      inside a ``lax.scan`` over the stages): no batched while-loop, reverse-mode differentiable.
+      A stage that has not converged by then rejects the step and the controller retries with
+      a smaller one (with a constant step size the solve stops with a non-convergence result).
+      Not converged: the contraction rate θ ≥ 1, or the estimated remaining error θ/(1−θ)·‖Δ‖
+      above ``kappa`` in the step-size controller's error norm, unless the last correction
+      ‖Δ‖ is already below max(κ/1000, 10·ε_mach/rtol).
+    * The default κ = 10 is loose by the usual standards (0.01–0.1): near the robust law's
+      switch ‖Y₂ᵀs‖ = ε the Jacobian changes abruptly and the iteration contracts slowly, and a
+      strict κ rejects many good steps (one trajectory of the robust circle, 24 s, rtol 1e-6:
+      3 300 steps at κ = 0.1, 1 800 at κ = 1, 1 240 at κ = 10, each within 4e-7 m of a Dopri8
+      solve at rtol 1e-11; Tsit5 at rtol 1e-6 stays within 3e-9 m).
     * The error estimate ``W⁻¹(y₁ − ŷ₁)`` (``filter_error``) keeps the stiff components from
       inflating it (Hairer & Wanner, Solving ODEs II, Sec. IV.8).
 
@@ -252,7 +252,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
         F = jax.vmap(lambda x: f(t0, x))(X)
         f0 = F[0]
-        G = jax.lax.stop_gradient(((F[1:, n:] - f0[None, n:]) / delta[:, None]).T)  # rows of q̈ (and Θ̂̇): (N − n, N)
+        # the rows of q̈ (and Θ̂̇): (N − n, N)
+        G = jax.lax.stop_gradient(((F[1:, n:] - f0[None, n:]) / delta[:, None]).T)
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]
         S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))
