@@ -83,18 +83,69 @@ def barrier(tree):
     XLA on CPU fuses element-wise producers into every consumer, recomputing them: for a graph of
     shared scalars every output recomputes the whole graph (measured: 27× the sines of the jaxpr
     in a closed loop with 17 outputs).  ``lax.optimization_barrier`` does not stop this on CPU
-    (it is expanded before fusion); a reduction does: the leaves are stacked next to zeros and
-    summed over that pair axis, which XLA evaluates as one kernel writing one array.
+    (it is expanded before fusion); a reduction does: a value summed with zero over a pair axis
+    is evaluated by XLA as one kernel writing one array.
+
+    How the leaves are grouped into such kernels depends on the batch size (a ``custom_vmap``
+    rule): unbatched they are stacked into one kernel, which keeps the kernel count, and so the
+    per-kernel launch cost, low.  Under ``jax.vmap`` of a large batch the stacked form puts
+    the batch axis first, (B, k), so every consumer reads its leaf with stride k, and the stack
+    and the reduction go through slow generic kernels.  One kernel per leaf made the vmapped
+    closed-loop right-hand side 1.7–1.9× faster at B = 1024 and 1.3× at B = 256, but 1.2–1.3×
+    slower at B = 16 … 64, where the launch cost per kernel dominates (A/B runs in one process,
+    session 6).  So batches below ``_PER_LEAF_MIN_BATCH`` keep one stacked kernel, with the batch
+    axis last.
     """
     leaves, treedef = jax.tree.flatten(tree, is_leaf=is_zero)
     idx = [i for i, l in enumerate(leaves) if not is_zero(l)]
     if not idx:
         return tree
-    flat = jnp.stack([jnp.asarray(leaves[i]) for i in idx])
-    flat = jnp.sum(jnp.stack([flat, jnp.zeros_like(flat)]), axis=0)
+    out = _barrier(*(jnp.asarray(leaves[i]) for i in idx))
     for k, i in enumerate(idx):
-        leaves[i] = flat[k]
+        leaves[i] = out[k]
     return jax.tree.unflatten(treedef, leaves)
+
+
+# the batch size from which `barrier` materialises each leaf in its own kernel (the crossover
+# lies between 64 and 256, see `barrier`)
+_PER_LEAF_MIN_BATCH = 128
+
+
+def _pair_sum(x, axis=0):
+    """x + 0 as a reduction over a pair axis inserted at ``axis`` (exact; a fusion barrier)."""
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)], axis=axis), axis=axis)
+
+
+def _stacked(*xs):
+    """All of ``xs`` (equal shapes) materialised by one reduction kernel."""
+    flat = _pair_sum(jnp.stack(xs))
+    return tuple(flat[k] for k in range(len(xs)))
+
+
+@jax.custom_batching.custom_vmap
+def _barrier_values(*xs):
+    return _stacked(*xs)
+
+
+@_barrier_values.def_vmap
+def _barrier_vmap(axis_size, in_batched, *xs):
+    if axis_size >= _PER_LEAF_MIN_BATCH:
+        return tuple(_pair_sum(x) for x in xs), tuple(in_batched)
+    # stacked along a leading axis, so that the batch axis stays last: (k, B, ...)
+    xs = [x if b else jnp.broadcast_to(x, (axis_size,) + x.shape) for x, b in zip(xs, in_batched)]
+    return _stacked(*xs), (True,) * len(xs)
+
+
+@jax.custom_jvp
+def _barrier(*xs):
+    return _barrier_values(*xs)
+
+
+@_barrier.defjvp
+def _barrier_jvp(primals, tangents):
+    # the barrier is the identity: tangents go through the plain stacked form, which is linear
+    # (and so transposable for reverse mode, which `custom_vmap` is not)
+    return _barrier(*primals), _stacked(*tangents)
 
 
 @jax.custom_jvp

@@ -254,5 +254,9 @@ def adaptation_input(ctrl: Controller, s):
 
 
 def adaptation_rate(ctrl: Controller, w):
-    """Θ̂̇ = −Γ w with w = Y₂ᵀ ``adaptation_input(s)``: −Γ Y₂ᵀ s (eq. 8) or −Γ Y₂ᵀ Â s."""
-    return -jnp.sum(ctrl.gamma * w, axis=-1)
+    """Θ̂̇ = −Γ w with w = Y₂ᵀ ``adaptation_input(s)``: −Γ Y₂ᵀ s (eq. 8) or −Γ Y₂ᵀ Â s.
+
+    Γ w on unrolled scalars: as an array reduction, XLA on CPU hands this small matrix-vector
+    product to a library kernel that cost 18 % of the vmapped closed-loop right-hand side."""
+    wl = _u.unstack(w)
+    return -jnp.stack([_u.dot(_u.unstack(row), wl) for row in _u.unstack(ctrl.gamma)])

@@ -45,7 +45,36 @@ def test_barrier_is_the_identity_and_keeps_structural_zeros():
     assert jax.grad(lambda y: u.barrier([y * y])[0])(a) == pytest.approx(2.5)
 
 
-def test_compiled_closed_loop_evaluates_each_angle_once():
+@pytest.mark.parametrize("B", [3, u._PER_LEAF_MIN_BATCH + 5])
+def test_barrier_is_the_identity_under_vmap_and_autodiff(B):
+    """Both batched forms of the barrier (stacked below ``_PER_LEAF_MIN_BATCH``, per leaf above),
+    nested, with an unbatched leaf, and through forward and reverse mode."""
+
+    def f(x, c):
+        a, b, cc = u.barrier((jnp.sin(x[0]) * x[1], jnp.cos(x[1]) + x[0], c))
+        return a * b + a**2 * cc
+
+    def ref(x, c):
+        a, b = jnp.sin(x[0]) * x[1], jnp.cos(x[1]) + x[0]
+        return a * b + a**2 * c
+
+    X = jnp.stack([jnp.linspace(-1.0, 1.0, B), jnp.linspace(0.5, 2.0, B)], axis=1)
+    c = jnp.asarray(0.7)
+    for fun in (lambda g: g, jax.grad, jax.hessian, lambda g: (lambda x, c: jax.jvp(lambda x_: g(x_, c), (x,), (x,))[1])):
+        got = jax.vmap(fun(f), in_axes=(0, None))(X, c)
+        want = jax.vmap(fun(ref), in_axes=(0, None))(X, c)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-13, atol=1e-14)
+    XX = jnp.stack([X, 2.0 * X])
+    np.testing.assert_allclose(np.asarray(jax.vmap(jax.vmap(f, in_axes=(0, None)), in_axes=(0, None))(XX, c)),
+                               np.asarray(jax.vmap(jax.vmap(ref, in_axes=(0, None)), in_axes=(0, None))(XX, c)), rtol=1e-13)
+    total = lambda g: lambda X, c: jnp.sum(jax.vmap(g, in_axes=(0, None))(X, c))  # noqa: E731
+    for argnum in (0, 1):  # reverse mode over the batch, into a batched and an unbatched leaf
+        np.testing.assert_allclose(np.asarray(jax.grad(total(f), argnum)(X, c)), np.asarray(jax.grad(total(ref), argnum)(X, c)),
+                                   rtol=1e-12)
+
+
+@pytest.mark.parametrize("B", [2, u._PER_LEAF_MIN_BATCH])
+def test_compiled_closed_loop_evaluates_each_angle_once(B):
     """XLA on CPU re-evaluates element-wise producers in every fusion that uses them; before
     ``sincos`` the vmapped closed loop held 131 sines for 7 distinct angles (4 links, 2 half
     bending angles, the reference's phase)."""
@@ -53,8 +82,8 @@ def test_compiled_closed_loop_evaluates_each_angle_once():
     sc = hj.Scenario(robot, hj.paper_controller("adaptive", robot), hj.paper_circle(),
                      jnp.asarray([0.3, 0.4, 0.2, 0.1]), jnp.zeros(4), jnp.asarray(1.0))
     arrays, static = eqx.partition(sc, eqx.is_array)
-    y = jax.tree.map(lambda l: jnp.stack([l, l + 0.01]), _state0(sc))
+    y = jax.tree.map(lambda l: l + 0.01 * jnp.arange(B, dtype=l.dtype).reshape((B,) + (1,) * l.ndim), _state0(sc))
     f = jax.jit(jax.vmap(lambda t, y_: vector_field(t, y_, eqx.combine(arrays, static))))
-    text = f.lower(jnp.asarray([0.1, 0.2]), y).compile().as_text()
+    text = f.lower(jnp.linspace(0.1, 0.2, B), y).compile().as_text()
     n_sin = len(re.findall(r"\bsine\(", text))
     assert 1 <= n_sin <= 8, f"{n_sin} sine ops in the compiled closed loop"
