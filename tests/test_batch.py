@@ -262,6 +262,18 @@ def test_results_independent_of_chunk_size(sweep16, helpers):
     assert_nested_close(s8, s4)
 
 
+def test_large_batch_equals_small_chunks(cfg, sweep16):
+    """A batch of ``_PER_LEAF_MIN_BATCH`` samples, where the closed loop's fusion barrier takes its
+    one-kernel-per-value form (``hyriso_jax._unrolled.barrier``), against the chunk-4 sweep,
+    where it takes the stacked form: the same per-sample results."""
+    from hyriso_jax._unrolled import _PER_LEAF_MIN_BATCH
+
+    big = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed,
+                                         np.arange(_PER_LEAF_MIN_BATCH), cfg.run.solver)
+    big = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(big).items()}
+    assert_same_results(big, sweep16["r"], _result_keys(sweep16["r"]), rows_a=slice(0, N))
+
+
 def assert_nested_close(a, b, path="summary", rtol=1e-12):
     """Equal JSON trees, numbers to rtol (chunks of 4 and 8 differ in the last bits of sums)."""
     if isinstance(a, dict):
