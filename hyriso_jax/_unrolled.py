@@ -92,8 +92,8 @@ def barrier(tree):
     the batch axis first, (B, k), so every consumer reads its leaf with stride k, and the stack
     and the reduction go through slow generic kernels.  One kernel per leaf made the vmapped
     closed-loop right-hand side 1.7–1.9× faster at B = 1024 and 1.3× at B = 256, but 1.2–1.3×
-    slower at B = 16 … 64, where the launch cost per kernel dominates (A/B runs in one process,
-    session 6).  So batches below ``_PER_LEAF_MIN_BATCH`` keep one stacked kernel, with the batch
+    slower at B = 16 … 64, where the launch cost per kernel dominates (A/B runs in one process
+    on the 2-core benchmark machine, 2026-12-15).  So batches below ``_PER_LEAF_MIN_BATCH`` keep one stacked kernel, with the batch
     axis last.
     """
     leaves, treedef = jax.tree.flatten(tree, is_leaf=is_zero)
