@@ -274,7 +274,7 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
         ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
         cands = [("tsit5", 1e-6, 1e-8), ("esdirk5", 1e-6, 1e-8)]
         if not quick:
-            cands += [("dopri5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6),
+            cands += [("diffrax_tsit5", 1e-6, 1e-8), ("dopri5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6),
                       ("kvaerno5", 1e-6, 1e-8), ("esdirk5", 1e-5, 1e-7)]
         for solver, rtol, atol in cands:
             cfg = dataclasses.replace(rc.solver, solver=solver, rtol=rtol, atol=atol, max_steps=400_000)
@@ -403,9 +403,10 @@ def main(argv=None):
     p.add_argument("--batch-sizes", default="1,16,64,256,1024")
     p.add_argument("--robust-batch-sizes", default="1,16,64,256,1024", help="B for the robust controller")
     p.add_argument("--explicit-batch-sizes", default="1,64",
-                   help="B for 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the 24 s circle)")
+                   help="B for the 'kind:solver' entries: 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the 24 s "
+                        "circle), 'adaptive:diffrax_tsit5' (diffrax's own Tsit5, for comparison)")
     p.add_argument("--horizon", type=float, default=24.0)
-    p.add_argument("--controllers", default="adaptive,robust,robust:tsit5",
+    p.add_argument("--controllers", default="adaptive,robust,robust:tsit5,adaptive:diffrax_tsit5",
                    help="controller kinds of the batch section; 'kind:solver' overrides the config's solver")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)

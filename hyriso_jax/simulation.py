@@ -39,7 +39,7 @@ from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
-SOLVERS = ("auto", "tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
+SOLVERS = ("auto", "tsit5", "diffrax_tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
 
 
 class Scenario(eqx.Module):
@@ -207,6 +207,10 @@ def solver_for(name: str, kind: str) -> str:
 def _solver(config: SolverConfig, kind: str):
     """The diffrax solver of ``config`` for a loop under a controller of ``kind``."""
     name = solver_for(config.solver, kind)
+    if name == "tsit5":
+        from .solvers import Tsit5
+
+        return Tsit5()
     if name == "rodas4":
         from .solvers import Rodas4
 
@@ -221,7 +225,7 @@ def _solver(config: SolverConfig, kind: str):
         root = optx.Newton(rtol=config.rtol, atol=config.atol)
         cls = diffrax.Kvaerno5 if name == "kvaerno5" else diffrax.Kvaerno3
         return cls(root_finder=root)
-    return {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[name]()
+    return {"diffrax_tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[name]()
 
 
 def _jump_times(sc: Scenario, extra=()) -> Array | None:

@@ -1,5 +1,6 @@
-"""The stiff solvers (Rodas4, ESDIRK5): order, stability, the tableau against an independent
-solve, and the stiff robust loop against a reference solve."""
+"""The solvers of ``hyriso_jax.solvers``: Tsit5 against diffrax's (same method) and its order;
+the stiff ones (Rodas4, ESDIRK5): order, stability, the tableau against an independent solve,
+and the stiff robust loop against a reference solve."""
 
 import jax
 
@@ -15,7 +16,7 @@ import pytest  # noqa: E402
 from hyriso_jax import config as hconfig  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
 from hyriso_jax.simulation import simulate  # noqa: E402
-from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Rodas4  # noqa: E402
+from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Rodas4, Tsit5  # noqa: E402
 
 
 def _pendulum(t, y, args):
@@ -155,8 +156,9 @@ def test_auto_solver_picks_per_controller_kind():
     assert auto.solver == "auto"
     assert isinstance(_solver(auto, "robust"), ESDIRK5)
     for kind in ("adaptive", "exact", "nominal"):
-        assert isinstance(_solver(auto, kind), diffrax.Tsit5)
-    assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), diffrax.Tsit5)  # a named solver is kept
+        assert isinstance(_solver(auto, kind), Tsit5)
+    assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), Tsit5)  # a named solver is kept
+    assert isinstance(_solver(SolverConfig(solver="diffrax_tsit5"), "adaptive"), diffrax.Tsit5)
     # a run config that names no solver gets "auto", so a sweep's robust controller is not put
     # on the explicit solver of its (adaptive) nominal run
     assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver == "auto"
@@ -178,3 +180,87 @@ def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
     g = float(jax.grad(final_q)(k))
     fd = (float(final_q(k + h)) - float(final_q(k - h))) / (2 * h)
     assert np.isfinite(g) and abs(g) > 1e-4 and abs(g - fd) <= 1e-4 * abs(fd), (g, fd)
+
+
+# --- Tsit5: diffrax's method with a vmap-friendly stage loop --------------------------------
+
+
+def _tsit5_solve(solver, w, jump=None, rtol=1e-8, dt0=None, y0=None, t1=10.0):
+    """The forced oscillator, time-scaled by w; with ``jump`` its forcing switches sign there."""
+    pid = diffrax.PIDController(rtol=rtol, atol=rtol * 1e-2)
+    ctrl = diffrax.ConstantStepSize() if dt0 is not None else pid if jump is None else diffrax.ClipStepSizeController(pid, jump_ts=jump)
+    y0 = _Y0 if y0 is None else y0
+    t0, t1 = (jnp.asarray(v, y0["q"].dtype) for v in (0.0, t1))  # float32 state: float32 times
+
+    def vf(t, y, a):
+        dy = _forced_oscillator(t, y, None)
+        if jump is not None:
+            dy = dict(dy, qd=dy["qd"] + jnp.where(t < jump[0], 0.0, -0.6 * jnp.cos(t)))
+        return jax.tree.map(lambda v: a * v, dy)
+
+    sol = diffrax.diffeqsolve(diffrax.ODETerm(vf), solver, t0, t1, dt0, y0, args=w,
+                              saveat=diffrax.SaveAt(ts=jnp.linspace(t0, t1, 41)),
+                              stepsize_controller=ctrl, max_steps=20_000)
+    return sol.ys, sol.stats["num_steps"], sol.stats["num_rejected_steps"]
+
+
+_tsit5_jit = jax.jit(_tsit5_solve, static_argnums=0)
+
+
+def _max_diff(a, b):
+    return max(float(jnp.max(jnp.abs(a[k] - b[k]))) for k in a)
+
+
+@pytest.mark.parametrize("rtol", [1e-5, 1e-9])
+def test_tsit5_takes_diffrax_tsit5_steps_and_values(rtol):
+    # the same tableau, error estimate and dense output: the same accepted and rejected steps
+    # and, at the save times (interpolated), the same values up to rounding
+    ours, theirs = _tsit5_jit(Tsit5(), 1.3, None, rtol), _tsit5_jit(diffrax.Tsit5(), 1.3, None, rtol)
+    assert int(ours[1]) == int(theirs[1]) > 20 and int(ours[2]) == int(theirs[2])
+    assert _max_diff(ours[0], theirs[0]) < 1e-12
+
+
+def test_tsit5_converges_with_order_five():
+    term = diffrax.ODETerm(_forced_oscillator)
+    ref = diffrax.diffeqsolve(term, diffrax.Dopri8(), 0.0, 2.0, 1e-3, _Y0,
+                              stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-13), max_steps=100_000).ys
+    errs = []
+    for dt in (0.2, 0.1, 0.05):
+        y = diffrax.diffeqsolve(term, Tsit5(), 0.0, 2.0, dt, _Y0, max_steps=1000).ys
+        errs.append(max(float(jnp.max(jnp.abs(y[k][0] - ref[k][0]))) for k in ref))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 4.5), (errs, orders)
+
+
+def test_tsit5_vmapped_with_jumps_in_some_members_equals_single_solves():
+    # the forcing of members 0 and 2 jumps (their first stage after it must be re-evaluated,
+    # not taken from the step before), member 1's jump lies past the horizon; a batch
+    # evaluates stage 0 for all when any needs it, which must not change anyone's result
+    ws, jumps = jnp.array([0.8, 1.0, 1.3]), jnp.array([[2.5], [20.0], [7.1]])
+    batched = jax.jit(jax.vmap(lambda w, j: _tsit5_solve(Tsit5(), w, j)))(ws, jumps)
+    single = jax.jit(lambda w, j, solver: _tsit5_solve(solver, w, j), static_argnums=2)
+    for i in range(3):
+        ys, n, _ = single(ws[i], jumps[i], Tsit5())
+        ys_ref, n_ref, _ = single(ws[i], jumps[i], diffrax.Tsit5())
+        assert int(n) == int(batched[1][i]) == int(n_ref)
+        assert _max_diff(ys, ys_ref) < 1e-11
+        assert _max_diff(ys, jax.tree.map(lambda l: l[i], batched[0])) < 1e-12
+
+
+def test_tsit5_reverse_mode_gradient_matches_diffrax_tsit5():
+    def final(solver, w):
+        return _tsit5_solve(solver, w, rtol=1e-9)[0]["q"][-1, 0]
+
+    g = float(jax.jit(jax.grad(lambda w: final(Tsit5(), w)))(1.3))
+    g_ref = float(jax.jit(jax.grad(lambda w: final(diffrax.Tsit5(), w)))(1.3))
+    h = 1e-4
+    fd = (float(final(Tsit5(), 1.3 + h)) - float(final(Tsit5(), 1.3 - h))) / (2 * h)
+    assert abs(g) > 1e-3 and abs(g - g_ref) <= 1e-9 * abs(g_ref) and abs(g - fd) <= 1e-5 * abs(fd), (g, g_ref, fd)
+
+
+def test_tsit5_runs_in_float32():
+    y0 = jax.tree.map(lambda v: v.astype(jnp.float32), _Y0)
+    ys, _, _ = _tsit5_solve(Tsit5(), jnp.float32(1.3), None, 1e-5, y0=y0, t1=2.0)
+    ref, _, _ = _tsit5_solve(Tsit5(), 1.3, None, 1e-10, t1=2.0)
+    assert all(v.dtype == jnp.float32 for v in jax.tree.leaves(ys))
+    assert _max_diff(jax.tree.map(lambda v: v.astype(jnp.float64), ys), ref) < 1e-4
