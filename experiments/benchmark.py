@@ -135,18 +135,24 @@ def _flat_rhs(rc):
     return (lambda t, y: np.asarray(fj(t, y))), (lambda t, y: np.asarray(jj(t, y))), np.asarray(y0), unravel
 
 
-def _scipy_solve(rc, rtol, atol):
+def _scipy_solve(rc, rtol, atol, repeat=1):
+    """LSODA on the closed loop of ``rc``: (min wall over ``repeat`` solves, final q, nfev, status).
+
+    The minimum, because this machine's noise only ever adds time: a single LSODA solve of the
+    adaptive circle took 0.39 s and 0.75 s within one benchmark run (2026-12-15)."""
     from scipy.integrate import solve_ivp
 
     fun, jac, y0, unravel = _flat_rhs(rc)
     fun(0.0, y0)
     jac(0.0, y0)  # compile outside the timing
     t1 = float(rc.scenario.t1)
-    t0 = time.perf_counter()
-    sol = solve_ivp(fun, (0.0, t1), y0, method="LSODA", rtol=rtol, atol=atol, jac=jac, dense_output=False)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        sol = solve_ivp(fun, (0.0, t1), y0, method="LSODA", rtol=rtol, atol=atol, jac=jac, dense_output=False)
+        walls.append(time.perf_counter() - t0)
     q_end = sol.y[: rc.scenario.q0.shape[0], -1]
-    return wall, q_end, sol.nfev, sol.status
+    return min(walls), q_end, sol.nfev, sol.status
 
 
 def _release_compiled():
@@ -162,7 +168,7 @@ def _release_compiled():
 
 
 def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, kinds: list[str], loop_n: int,
-                scipy_n: int, save=lambda out: None) -> dict:
+                scipy_n: int, save=lambda out: None, scipy_repeat: int = 1) -> dict:
     """``save(partial)`` is called after each controller, so an interrupted run keeps those."""
     out = {}
     for entry in kinds:
@@ -204,7 +210,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         for i in range(scipy_n):
             sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
             rci = hconfig.RunConfig("scipy", sc, rc.solver, "bench")
-            wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol)
+            wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol, scipy_repeat)
             scipy_times.append(wall)
             tr = hj_simulate(rci)
             valid = np.asarray(tr.valid)
@@ -216,7 +222,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         for row in rows:
             row["speedup_vs_lsoda"] = scipy_per / row["per_sample_s"]
             row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
-        out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per,
+        out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per, "lsoda_repeat": scipy_repeat,
                      "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": hj.solver_for(rc.solver.solver, kind),
                      "rtol": rc.solver.rtol, "atol": rc.solver.atol}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
@@ -367,6 +373,7 @@ def write_markdown(path: Path, res: dict) -> None:
         for kind, b in res["batch"].items():
             L += [f"## Batch: circle, {kind} ({b['solver']}, rtol {b['rtol']:g}, atol {b['atol']:g}, {b['horizon_s']:g} s)", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
+                  f"(median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each) "
                   f"(tip agreement with the JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
                   "| B | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile + 0.1 s run [s] |", "|---|---|---|---|---|---|---|---|"]
             L += [f"| {r['B']} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
@@ -410,6 +417,7 @@ def main(argv=None):
                    help="controller kinds of the batch section; 'kind:solver' overrides the config's solver")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
+    p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
     p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
@@ -456,7 +464,7 @@ def main(argv=None):
             save()
 
         bench_batch(args.quick, sizes, horizon, args.controllers.split(","), 1 if args.quick else args.loop_samples,
-                    1 if args.quick else args.scipy_samples, save_batch)
+                    1 if args.quick else args.scipy_samples, save_batch, 1 if args.quick else args.scipy_repeat)
     if "tuning" in sections:
         print("tuning:", flush=True)
         res["tuning"] = bench_tuning(2 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),

@@ -204,9 +204,17 @@ def solver_for(name: str, kind: str) -> str:
     return "esdirk5" if kind == "robust" else "tsit5"
 
 
-def _solver(config: SolverConfig, kind: str):
-    """The diffrax solver of ``config`` for a loop under a controller of ``kind``."""
+def _solver(config: SolverConfig, kind: str, reverse_mode: bool = False):
+    """The diffrax solver of ``config`` for a loop under a controller of ``kind``.
+
+    ``reverse_mode``: the solve will be differentiated in reverse mode (the tuner).  Tsit5 is
+    then diffrax's own: the backward pass through ``solvers.Tsit5``'s stage loop (a ``cond``
+    inside a scan) was 1.6× slower (tuning gradient, B = 8, 4 s, one process each, 2026-12-15:
+    1.64 s against 1.04 s; B = 64, 24 s, the benchmark runs of 13:45 and 11:38: 28.9 s against
+    15.6 s), while its forward advantage is in wide vmapped batches."""
     name = solver_for(config.solver, kind)
+    if name == "tsit5" and reverse_mode:
+        name = "diffrax_tsit5"
     if name == "tsit5":
         from .solvers import Tsit5
 

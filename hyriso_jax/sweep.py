@@ -34,7 +34,8 @@ class SweepError(RuntimeError):
 def fingerprint(cfg: SweepConfig) -> str:
     """A hash of everything that decides the results: the nominal scenario, the controllers and
     the uncertainty model as built (every numeric leaf and the static structure, so an edited
-    robot file or a change made in Python counts too), the solver settings, N, B and the seed."""
+    robot file or a change made in Python counts too), the solver settings (with the solver that
+    ``"auto"`` stands for under each controller), N, B and the seed."""
     import equinox as eqx
     import jax
 
@@ -48,7 +49,16 @@ def fingerprint(cfg: SweepConfig) -> str:
         h.update(str((a.dtype, a.shape)).encode())
         h.update(a.tobytes())
     h.update(repr((cfg.run.solver, cfg.samples, cfg.chunk, cfg.seed, MANIFEST_VERSION)).encode())
+    if cfg.run.solver.solver == "auto":  # (only then: a named solver's sweeps keep their fingerprints)
+        h.update(repr(sorted(resolved_solvers(cfg).items())).encode())
     return h.hexdigest()
+
+
+def resolved_solvers(cfg: SweepConfig) -> dict[str, str]:
+    """The solver each controller of the sweep runs on (``"auto"`` resolved per controller)."""
+    from .simulation import solver_for
+
+    return {name: solver_for(cfg.run.solver.solver, ctrl.kind) for name, ctrl in cfg.controllers.items()}
 
 
 def _chunk_path(out: Path, start: int, stop: int) -> Path:
@@ -78,13 +88,14 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
     manifest = {
         "version": MANIFEST_VERSION, "name": cfg.name, "fingerprint": fp, "config": to_jsonable(cfg.raw),
         "samples": cfg.samples, "chunk": cfg.chunk, "seed": cfg.seed, "controllers": list(cfg.controllers),
-        "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
+        "solvers": resolved_solvers(cfg), "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
     }
     if man_path.exists():
         old = json.loads(man_path.read_text())
         if old.get("fingerprint") != fp:
             raise SweepError(
-                f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ); "
+                f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
+                "or the solver that solver = \"auto\" stands for); "
                 "use another --out folder or delete this one"
             )
     else:

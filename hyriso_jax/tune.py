@@ -251,7 +251,7 @@ def solve_costs(sc: Scenario, obj: Objective, config: SolverConfig) -> dict[str,
     jumps = _jump_times(sc, extra=(obj.transient,))
     stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_cost_rates_jit), _solver(config, sc.controller.kind), t0, sc.t1, config.dt0, y0, args=(sc, obj),
+        diffrax.ODETerm(_cost_rates_jit), _solver(config, sc.controller.kind, reverse_mode=True), t0, sc.t1, config.dt0, y0, args=(sc, obj),
         saveat=diffrax.SaveAt(t1=True), stepsize_controller=stepsize, max_steps=config.max_steps, throw=False,
         event=_events(config), adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints),
     )

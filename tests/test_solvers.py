@@ -159,6 +159,9 @@ def test_auto_solver_picks_per_controller_kind():
         assert isinstance(_solver(auto, kind), Tsit5)
     assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), Tsit5)  # a named solver is kept
     assert isinstance(_solver(SolverConfig(solver="diffrax_tsit5"), "adaptive"), diffrax.Tsit5)
+    # a solve differentiated in reverse mode (the tuner) takes diffrax's Tsit5 (see _solver)
+    assert isinstance(_solver(auto, "adaptive", reverse_mode=True), diffrax.Tsit5)
+    assert isinstance(_solver(auto, "robust", reverse_mode=True), ESDIRK5)
     # a run config that names no solver gets "auto", so a sweep's robust controller is not put
     # on the explicit solver of its (adaptive) nominal run
     assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver == "auto"

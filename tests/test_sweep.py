@@ -264,6 +264,28 @@ def test_changed_python_level_config_refused(tmp_path):
         run_sweep(other, d, progress=False, max_chunks=0)
 
 
+
+def test_changed_meaning_of_auto_solver_refused(tmp_path, monkeypatch):
+    """The results depend on the solver "auto" resolves to, so a library whose choice for a
+    controller changed must not resume an old folder; a named solver is hashed by its name."""
+    import dataclasses
+
+    import hyriso_jax.simulation as sim
+
+    d, d_named = tmp_path / "auto", tmp_path / "named"
+    cfg = make_cfg()
+    assert cfg.run.solver.solver == "auto"
+    named = make_cfg()
+    named.run.solver = dataclasses.replace(named.run.solver, solver="tsit5")
+    run_sweep(cfg, d, progress=False, max_chunks=0)
+    run_sweep(named, d_named, progress=False, max_chunks=0)
+    assert json.loads((d / "manifest.json").read_text())["solvers"] == {"adaptive": "tsit5"}
+    original = sim.solver_for
+    monkeypatch.setattr(sim, "solver_for", lambda name, kind: "dopri5" if name == "auto" else original(name, kind))
+    with pytest.raises(SweepError, match="different sweep"):
+        run_sweep(make_cfg(), d, progress=False, max_chunks=0)
+    assert run_sweep(named, d_named, progress=False, max_chunks=0)["complete"] is False  # accepted
+
 # ---------------------------------------------------------------------------------------------
 # the command line, a two-controller sweep, summary.json and report.md
 # ---------------------------------------------------------------------------------------------
