@@ -373,8 +373,8 @@ def write_markdown(path: Path, res: dict) -> None:
         for kind, b in res["batch"].items():
             L += [f"## Batch: circle, {kind} ({b['solver']}, rtol {b['rtol']:g}, atol {b['atol']:g}, {b['horizon_s']:g} s)", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
-                  f"(median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each) "
-                  f"(tip agreement with the JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
+                  f"(the median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each; tip agreement with the "
+                  f"JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
                   "| B | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile + 0.1 s run [s] |", "|---|---|---|---|---|---|---|---|"]
             L += [f"| {r['B']} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
                   f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
