@@ -151,6 +151,9 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
         return {"complete": False, "chunks_done": len(plan) - sum(not _chunk_path(out, s, e).exists() for s, e in plan)}
     summary = aggregate(out, cfg)
     summary["wall_s"] = timing["wall_s"]
+    import jax
+
+    summary["devices"] = len(jax.devices())  # of the session that completed the sweep (wall_s depends on it)
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
     if report:
         write_report(out, summary)
@@ -260,7 +263,8 @@ def write_report(out: Path, summary: dict) -> None:
     fig.tight_layout()
     fig.savefig(out / "error_vs_parameters.png", dpi=110)
     lines = [f"# Sweep {summary['name']}", "", f"{summary['n_samples']} samples, {summary['n_failed']} failed in at least one controller,"
-             f" {summary.get('wall_s', float('nan')):.1f} s of compute.", "",
+             f" {summary.get('wall_s', float('nan')):.1f} s of compute"
+             + (f" (completed on {summary['devices']} device(s))." if "devices" in summary else "."), "",
              "| controller | failure rate | collision rate | bound (11) violated | RMS error p5 | p50 | p95 | max |", "|---|---|---|---|---|---|---|---|"]
     nan_stats = {k: float("nan") for k in ("p5", "p50", "p95", "max")}
     for c, e in summary["controllers"].items():

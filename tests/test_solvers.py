@@ -76,13 +76,14 @@ def _forced_oscillator(t, y, args):
 _Y0 = {"q": jnp.array([1.0]), "qd": jnp.array([0.0]), "z": jnp.array([0.5, -0.2])}
 
 
-def test_esdirk5_converges_with_order_five():
+@pytest.mark.parametrize("solver", [ESDIRK5(newton_iterations=6), Tsit5()], ids=["esdirk5", "tsit5"])
+def test_converges_with_order_five(solver):
     term = diffrax.ODETerm(_forced_oscillator)
     ref = diffrax.diffeqsolve(term, diffrax.Dopri8(), 0.0, 2.0, 1e-3, _Y0,
                               stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-13), max_steps=100_000).ys
     errs = []
     for dt in (0.2, 0.1, 0.05):
-        y = diffrax.diffeqsolve(term, ESDIRK5(newton_iterations=6), 0.0, 2.0, dt, _Y0, max_steps=1000).ys
+        y = diffrax.diffeqsolve(term, solver, 0.0, 2.0, dt, _Y0, max_steps=1000).ys
         errs.append(max(float(jnp.max(jnp.abs(y[k][0] - ref[k][0]))) for k in ref))
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(orders > 4.5), (errs, orders)
@@ -221,18 +222,6 @@ def test_tsit5_takes_diffrax_tsit5_steps_and_values(rtol):
     ours, theirs = _tsit5_jit(Tsit5(), 1.3, None, rtol), _tsit5_jit(diffrax.Tsit5(), 1.3, None, rtol)
     assert int(ours[1]) == int(theirs[1]) > 20 and int(ours[2]) == int(theirs[2])
     assert _max_diff(ours[0], theirs[0]) < 1e-12
-
-
-def test_tsit5_converges_with_order_five():
-    term = diffrax.ODETerm(_forced_oscillator)
-    ref = diffrax.diffeqsolve(term, diffrax.Dopri8(), 0.0, 2.0, 1e-3, _Y0,
-                              stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-13), max_steps=100_000).ys
-    errs = []
-    for dt in (0.2, 0.1, 0.05):
-        y = diffrax.diffeqsolve(term, Tsit5(), 0.0, 2.0, dt, _Y0, max_steps=1000).ys
-        errs.append(max(float(jnp.max(jnp.abs(y[k][0] - ref[k][0]))) for k in ref))
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all(orders > 4.5), (errs, orders)
 
 
 def test_tsit5_vmapped_with_jumps_in_some_members_equals_single_solves():

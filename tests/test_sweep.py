@@ -324,6 +324,50 @@ def cli_sweep(tmp_path_factory):
     return {"rc": rc, "stdout": stdout, "stderr": stderr, "out": out, "sweep": sweep, "argv": argv}
 
 
+
+def test_cli_sweep_in_a_new_process_uses_one_device_per_core_with_the_same_results(cli_sweep, tmp_path):
+    """``hyriso sweep`` makes each CPU core a device (here HYRISO_CPU_DEVICES=2, so the test does
+    not depend on the machine); its per-sample results equal this process's single-device ones
+    (same batch width per device).  The adaptive loop's to rounding; the robust loop on ESDIRK5
+    only to about its tolerance: its effort moved by 2e-7 relative between one and two devices
+    (3e-7 between chunk widths 2 and 4), rounding differences amplified by the switching law and
+    the loose Newton test."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(HYRISO_CPU_DEVICES="2", HYRISO_CACHE_DIR="off", JAX_PLATFORMS="cpu")
+    argv = [sys.executable, "-m", "hyriso_jax.cli", "sweep", str(cli_sweep["sweep"]), "--out", str(out),
+            "--samples", "8", "--chunk", "8", "--no-progress"]  # 4 per device, as wide as cli_sweep's chunks
+    res = subprocess.run(argv, env=env, cwd=str(ROOT), capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert strict_json(out / "summary.json")["devices"] == 2
+    assert strict_json(cli_sweep["out"] / "summary.json")["devices"] == len(jax.devices())
+    two, one = load_results(out), load_results(cli_sweep["out"])
+    assert set(two) == set(one) and any(k.startswith("robust/") for k in one)
+    for k in two:
+        a, b = two[k][:4], one[k]
+        robust = k.startswith("robust/")
+        if a.dtype.kind == "f":
+            # adaptive: to rounding; robust: to the solver's tolerance (see the docstring)
+            rtol = 1e-5 if robust else 1e-12
+            scale = np.abs(b[np.isfinite(b)]).max(initial=0.0)
+            np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * scale + 1e-300, err_msg=k)
+        elif robust and k.endswith(("n_steps", "n_rejected")):
+            assert np.all(np.abs(a.astype(int) - b.astype(int)) <= 0.02 * b.astype(int) + 2), (k, a, b)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=k)
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-1"])
+def test_cli_bad_cpu_device_count_names_the_variable(monkeypatch, value):
+    monkeypatch.setenv("HYRISO_CPU_DEVICES", value)
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    with pytest.raises(SystemExit, match="HYRISO_CPU_DEVICES: expected a whole number of devices >= 1"):
+        hyriso_jax.cli._cpu_devices_per_core()
+
 def test_cli_sweep_end_to_end(cli_sweep):
     assert cli_sweep["rc"] == 0, cli_sweep["stderr"]
     out = cli_sweep["out"]
