@@ -39,21 +39,23 @@ def _cpu_devices_per_core() -> None:
     """Make each CPU core a JAX device (``jax_num_cpu_devices``), so that ``batch_metrics``
     shards a sweep's chunks over all cores: one CPU device runs a vmapped solve on one core
     (one device per core made the adaptive circle at B = 1024 2.6× faster on 2 cores, see the
-    README).  Results do not depend on the device count (``tests/test_batch.py``).  Skipped when
-    the user chose (``XLA_FLAGS=--xla_force_host_platform_device_count=…`` or
-    ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when JAX is already running (the CLI called in-process).
-    Only the CPU platform is affected: on a GPU machine the sweep still runs on the GPUs."""
+    README).  Per-sample results agree across device counts: the adaptive loop's to rounding,
+    the robust loop's (ESDIRK5) to about its tolerance (``tests/test_batch.py``,
+    ``tests/test_sweep.py``).  Skipped when the user chose (``XLA_FLAGS`` with
+    ``--xla_force_host_platform_device_count``, or ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when JAX
+    is already running (the CLI called in-process).  Only the CPU platform is affected: on a GPU
+    machine the sweep still runs on the GPUs."""
     import jax
 
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return
     want = os.environ.get("HYRISO_CPU_DEVICES", "").strip()
-    try:
-        n = int(want) if want else len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    except ValueError:
-        raise SystemExit(f"hyriso: error: HYRISO_CPU_DEVICES: expected a whole number of devices >= 1, got {want!r}")
-    if n < 1:
-        raise SystemExit(f"hyriso: error: HYRISO_CPU_DEVICES: expected a whole number of devices >= 1, got {want!r}")
+    if want:
+        if not (want.isdigit() and int(want) >= 1):
+            raise SystemExit(f"hyriso: error: HYRISO_CPU_DEVICES: expected a whole number of devices >= 1, got {want!r}")
+        n = int(want)
+    else:
+        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     try:
         jax.config.update("jax_num_cpu_devices", n)
     except RuntimeError:  # backends already initialised: keep the devices JAX has

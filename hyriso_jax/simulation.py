@@ -210,7 +210,7 @@ def _solver(config: SolverConfig, kind: str, reverse_mode: bool = False):
     ``reverse_mode``: the solve will be differentiated in reverse mode (the tuner).  Tsit5 is
     then diffrax's own: the backward pass through ``solvers.Tsit5``'s stage loop (a ``cond``
     inside a scan) was 1.6× slower (tuning gradient, B = 8, 4 s, one process each, 2026-12-15:
-    1.64 s against 1.04 s; B = 64, 24 s, the benchmark runs of 13:45 and 11:38: 28.9 s against
+    1.64 s against 1.04 s; B = 64, 24 s, the benchmark runs of 12:57 and 11:38: 28.9 s against
     15.6 s), while its forward advantage is in wide vmapped batches."""
     name = solver_for(config.solver, kind)
     if name == "tsit5" and reverse_mode:

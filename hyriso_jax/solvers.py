@@ -157,17 +157,17 @@ class Tsit5(diffrax.AbstractAdaptiveSolver):
 
     diffrax's generic Runge–Kutta step combines the stages by a matrix product of a tableau row
     with the stacked stage buffer.  Under ``vmap`` that buffer is (B, 7, n), so every stage
-    transposed it for the product: in the vmapped closed loop at B = 1024 those copies and
-    products took about a fifth of the kernel time.  Here the stages are a ``lax.fori_loop``
+    copied it into the product's layout: in the vmapped closed loop at B = 1024 those copies,
+    the products and the buffer updates took about a quarter of the kernel time.  Here the stages are a ``lax.fori_loop``
     with static bounds (a scan, reverse-mode differentiable, the vector field traced once) that
     writes stage i into its buffer slot and forms the next stage's input as an element-wise sum
     of the static slots.  The first stage re-uses f(t₁, y₁) of the previous step (FSAL); on the
     first step or after a jump it is evaluated under a ``lax.cond`` whose predicate is unbatched
     (true if any member of the batch needs it, as in diffrax), so a batch never evaluates the
-    vector field twice per stage.  Against ``diffrax.Tsit5`` on the adaptive circle (24 s,
-    rtol 1e-6, ``batch_metrics``, one process, 2-core CPU, 2026-12-15): 1.2× faster per
-    sample-step at B = 16, 1.6–1.7× at B = 256 and 1024, about the same at B = 1; the same
-    steps up to rounding.
+    vector field twice per stage.  Against ``diffrax.Tsit5`` on the adaptive circle (6 s,
+    rtol 1e-6, ``batch_metrics``, runs one after the other, 2-core CPU, 2026-12-15): 1.2× faster
+    per sample-step at B = 16 and 64, 1.6–1.7× at B = 256 and 1024; one 24 s ``simulate`` about
+    the same (156 against 161–170 ms); the same steps up to rounding.
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
