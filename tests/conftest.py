@@ -279,3 +279,18 @@ def _release_compiled_programs():
     them all kept alive.  Modules share compiled functions through their own fixtures."""
     yield
     jax.clear_caches()
+
+
+def assert_same_results(a: dict, b: dict, keys, rows_a=slice(None), rows_b=slice(None), rtol=1e-12):
+    """Per-sample equality of two flattened result dicts: integers, booleans and status
+    exactly; floats to ``rtol`` of each quantity's scale (its largest finite magnitude), since
+    a different batch width may reassociate floating-point sums (NaN == NaN, inf == inf)."""
+    for k in keys:
+        xa, xb = np.asarray(a[k])[rows_a], np.asarray(b[k])[rows_b]
+        assert xa.shape == xb.shape, k
+        if np.issubdtype(xa.dtype, np.floating):
+            finite = np.abs(xb[np.isfinite(xb)])
+            scale = finite.max() if finite.size else 0.0
+            np.testing.assert_allclose(xa, xb, rtol=rtol, atol=rtol * scale + 1e-300, equal_nan=True, err_msg=k)
+        else:
+            np.testing.assert_array_equal(xa, xb, err_msg=k)

@@ -34,6 +34,8 @@ import hyriso_jax.uncertainty  # noqa: E402
 from hyriso_jax.metrics import status_name  # noqa: E402
 from hyriso_jax.parameters import theta  # noqa: E402
 
+from conftest import assert_same_results  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP_TOML = ROOT / "configs" / "sweeps" / "circle_pm20.toml"
 HELPER = Path(__file__).resolve().parent / "_multidevice_check.py"
@@ -56,21 +58,6 @@ def single_solve(cfg, i, model=None, name="adaptive"):
     sc = eqx.tree_at(lambda s: s.controller, sc, cfg.controllers[name])
     res = hyriso_jax.runner.execute(hyriso_jax.config.RunConfig(f"sample{i}", sc, cfg.run.solver, "test"))
     return sc, res.metrics
-
-
-def assert_same_results(a: dict, b: dict, keys, rows_a=slice(None), rows_b=slice(None), rtol=1e-12):
-    """Per-sample equality of two flattened result dicts: integers, booleans and status
-    exactly; floats to ``rtol`` of each quantity's scale (its largest finite magnitude), since
-    a different batch width may reassociate floating-point sums (NaN == NaN, inf == inf)."""
-    for k in keys:
-        xa, xb = np.asarray(a[k])[rows_a], np.asarray(b[k])[rows_b]
-        assert xa.shape == xb.shape, k
-        if np.issubdtype(xa.dtype, np.floating):
-            finite = np.abs(xb[np.isfinite(xb)])
-            scale = finite.max() if finite.size else 0.0
-            np.testing.assert_allclose(xa, xb, rtol=rtol, atol=rtol * scale + 1e-300, equal_nan=True, err_msg=k)
-        else:
-            np.testing.assert_array_equal(xa, xb, err_msg=k)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,6 +30,8 @@ import hyriso_jax.runner  # noqa: E402
 import hyriso_jax.sweep  # noqa: E402
 from hyriso_jax.sweep import SweepError, load_results, run_sweep  # noqa: E402
 
+from conftest import assert_same_results  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP_TOML = ROOT / "configs" / "sweeps" / "circle_pm20.toml"
 CIRCLE_RUN = ROOT / "configs" / "paper" / "circle_adaptive.toml"
@@ -264,7 +266,6 @@ def test_changed_python_level_config_refused(tmp_path):
         run_sweep(other, d, progress=False, max_chunks=0)
 
 
-
 def test_changed_meaning_of_auto_solver_refused(tmp_path, monkeypatch):
     """The results depend on the solver "auto" resolves to, so a library whose choice for a
     controller changed must not resume an old folder; a named solver is hashed by its name."""
@@ -285,6 +286,7 @@ def test_changed_meaning_of_auto_solver_refused(tmp_path, monkeypatch):
     with pytest.raises(SweepError, match="different sweep"):
         run_sweep(make_cfg(), d, progress=False, max_chunks=0)
     assert run_sweep(named, d_named, progress=False, max_chunks=0)["complete"] is False  # accepted
+
 
 # ---------------------------------------------------------------------------------------------
 # the command line, a two-controller sweep, summary.json and report.md
@@ -324,7 +326,6 @@ def cli_sweep(tmp_path_factory):
     return {"rc": rc, "stdout": stdout, "stderr": stderr, "out": out, "sweep": sweep, "argv": argv}
 
 
-
 def test_cli_sweep_in_a_new_process_uses_one_device_per_core_with_the_same_results(cli_sweep, tmp_path):
     """``hyriso sweep`` makes each CPU core a device (here HYRISO_CPU_DEVICES=2, so the test does
     not depend on the machine); its per-sample results equal this process's single-device ones
@@ -347,18 +348,16 @@ def test_cli_sweep_in_a_new_process_uses_one_device_per_core_with_the_same_resul
     assert strict_json(cli_sweep["out"] / "summary.json")["devices"] == len(jax.devices())
     two, one = load_results(out), load_results(cli_sweep["out"])
     assert set(two) == set(one) and any(k.startswith("robust/") for k in one)
-    for k in two:
-        a, b = two[k][:4], one[k]
-        robust = k.startswith("robust/")
-        if a.dtype.kind == "f":
-            # adaptive: to rounding; robust: to the solver's tolerance (see the docstring)
-            rtol = 1e-5 if robust else 1e-12
-            scale = np.abs(b[np.isfinite(b)]).max(initial=0.0)
-            np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * scale + 1e-300, err_msg=k)
-        elif robust and k.endswith(("n_steps", "n_rejected")):
-            assert np.all(np.abs(a.astype(int) - b.astype(int)) <= 0.02 * b.astype(int) + 2), (k, a, b)
-        else:
-            np.testing.assert_array_equal(a, b, err_msg=k)
+    robust = [k for k in one if k.startswith("robust/")]
+    robust_floats = [k for k in robust if one[k].dtype.kind == "f"]
+    robust_steps = [k for k in robust if k.endswith(("n_steps", "n_rejected"))]
+    first4 = slice(0, 4)
+    assert_same_results(two, one, [k for k in one if k not in robust], rows_a=first4)  # adaptive: to rounding
+    assert_same_results(two, one, robust_floats, rows_a=first4, rtol=1e-5)  # robust: to about its tolerance
+    assert_same_results(two, one, [k for k in robust if k not in robust_floats + robust_steps], rows_a=first4)
+    for k in robust_steps:
+        a, b = two[k][first4].astype(int), one[k].astype(int)
+        assert np.all(np.abs(a - b) <= 0.02 * b + 2), (k, a, b)
 
 
 @pytest.mark.parametrize("value", ["0", "two", "-1"])
