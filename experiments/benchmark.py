@@ -278,7 +278,7 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
         rc = _circle_run(kind, horizon)
         rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, n_save=int(horizon * 100) + 1), rc.source)
         ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
-        cands = [("tsit5", 1e-6, 1e-8), ("esdirk5", 1e-6, 1e-8)]
+        cands = [("adams", 1e-6, 1e-8), ("tsit5", 1e-6, 1e-8), ("esdirk5", 1e-6, 1e-8)]
         if not quick:
             cands += [("diffrax_tsit5", 1e-6, 1e-8), ("dopri5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6),
                       ("kvaerno5", 1e-6, 1e-8), ("esdirk5", 1e-5, 1e-7)]
@@ -410,10 +410,10 @@ def main(argv=None):
     p.add_argument("--batch-sizes", default="1,16,64,256,1024")
     p.add_argument("--robust-batch-sizes", default="1,16,64,256,1024", help="B for the robust controller")
     p.add_argument("--explicit-batch-sizes", default="1,64",
-                   help="B for the 'kind:solver' entries: 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the 24 s "
-                        "circle), 'adaptive:diffrax_tsit5' (diffrax's own Tsit5, for comparison)")
+                   help="B for the 'robust:solver' entries, e.g. 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the "
+                        "24 s circle); 'adaptive:solver' entries (e.g. 'adaptive:adams') take --batch-sizes")
     p.add_argument("--horizon", type=float, default=24.0)
-    p.add_argument("--controllers", default="adaptive,robust,robust:tsit5,adaptive:diffrax_tsit5",
+    p.add_argument("--controllers", default="adaptive,robust,adaptive:adams,robust:tsit5",
                    help="controller kinds of the batch section; 'kind:solver' overrides the config's solver")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
@@ -427,7 +427,8 @@ def main(argv=None):
     horizon = 1.0 if args.quick else args.horizon
     parse = lambda text: [int(x) for x in text.split(",")]  # noqa: E731
     sizes = {"adaptive": parse(args.batch_sizes), "robust": parse(args.robust_batch_sizes)}
-    sizes = {c: [2] if args.quick else sizes.get(c, parse(args.explicit_batch_sizes)) for c in args.controllers.split(",")}
+    sizes = {c: [2] if args.quick else sizes.get(c, parse(args.batch_sizes if c.startswith("adaptive:") else args.explicit_batch_sizes))
+             for c in args.controllers.split(",")}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}
     out = Path(args.out)

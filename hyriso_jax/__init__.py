@@ -49,7 +49,7 @@ from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 from .disturbances import ForceFunction, StepForce, TipForce
 from .controllers import KINDS, Controller, make_controller, paper_controller
 from .simulation import SOLVERS, STATUS, Scenario, SolverConfig, Trajectory, simulate, solver_for
-from .solvers import ESDIRK5, Rodas4, Tsit5
+from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
 from .metrics import run_metrics
 from .uncertainty import UncertaintyModel, make_uncertainty, sample_key
 from .batch import batch_metrics

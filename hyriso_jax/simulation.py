@@ -39,7 +39,7 @@ from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
-SOLVERS = ("auto", "tsit5", "diffrax_tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
+SOLVERS = ("auto", "tsit5", "adams", "diffrax_tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
 
 
 class Scenario(eqx.Module):
@@ -78,7 +78,8 @@ class SolverConfig:
     uniform save grid; ``checkpoints`` only matters when the solve is differentiated
     (``diffrax.RecursiveCheckpointAdjoint``: None = O(log max_steps) checkpoints and
     recomputation; more checkpoints = less recomputation and more memory, see
-    ``hyriso_jax.tune``).
+    ``hyriso_jax.tune``).  ``sigma_stop`` and ``qd_stop`` are the terminal events' thresholds
+    (σ_min(J) and ‖q̇‖∞ [rad/s or 1/s]).
     """
 
     solver: str = "auto"
@@ -198,7 +199,13 @@ class Trajectory(eqx.Module):
 
 def solver_for(name: str, kind: str) -> str:
     """The solver ``name`` stands for under a controller of ``kind``: ``"auto"`` is ESDIRK5 for
-    the stiff robust loop (boundary layer ρ/ε) and Tsit5 for every other loop."""
+    the stiff robust loop (boundary layer ρ/ε) and Tsit5 for every other loop.
+
+    ``"adams"`` is about twice as fast as Tsit5 on wide batches of the adaptive loop but not the
+    default: its step sequence is sensitive to rounding (a 1e-15 relative change of q(0) moved
+    the adaptive circle's step count by up to 1 % and Θ̂(24 s) by 1e-8 … 4e-7 relative, against
+    1e-14 and the same steps under Tsit5), so a sample's results in batches of other widths, on
+    other device counts or alone agree only to about a tenth of the tolerance."""
     if name != "auto":
         return name
     return "esdirk5" if kind == "robust" else "tsit5"
@@ -211,14 +218,19 @@ def _solver(config: SolverConfig, kind: str, reverse_mode: bool = False):
     then diffrax's own: the backward pass through ``solvers.Tsit5``'s stage loop (a ``cond``
     inside a scan) was 1.6× slower (tuning gradient, B = 8, 4 s, one process each, 2026-12-15:
     1.64 s against 1.04 s; B = 64, 24 s, the benchmark runs of 12:57 and 11:38: 28.9 s against
-    15.6 s), while its forward advantage is in wide vmapped batches."""
+    15.6 s), while its forward advantage is in wide vmapped batches.  Reverse mode through
+    ``Adams`` works but has not been measured."""
     name = solver_for(config.solver, kind)
-    if name == "tsit5" and reverse_mode:
+    if reverse_mode and name == "tsit5":
         name = "diffrax_tsit5"
     if name == "tsit5":
         from .solvers import Tsit5
 
         return Tsit5()
+    if name == "adams":
+        from .solvers import Adams
+
+        return Adams()
     if name == "rodas4":
         from .solvers import Rodas4
 
@@ -234,6 +246,22 @@ def _solver(config: SolverConfig, kind: str, reverse_mode: bool = False):
         cls = diffrax.Kvaerno5 if name == "kvaerno5" else diffrax.Kvaerno3
         return cls(root_finder=root)
     return {"diffrax_tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[name]()
+
+
+def _step_size_controller(config: SolverConfig, solver, jumps: Array | None):
+    """diffrax's PID controller at the config's tolerances, stepping onto ``jumps`` if given.
+
+    An I controller (diffrax's default) for the one-step methods.  ``Adams`` gets a PI
+    controller, as its error estimate is noisier from step to step (on the adaptive circle,
+    24 s, rtol 1e-6, it rejected 414 of 1 944 steps under the I controller and 147 of 1 770 with
+    pcoeff = icoeff = 0.3), and steps that at most double: its divided differences amplify
+    rounding on strongly graded grids (after the tiny first steps, ratios of 10 left errors of
+    3e-11 in steps that should integrate a cubic exactly), as in Shampine & Gordon's DE/STEP."""
+    from .solvers import Adams
+
+    coefficients = dict(pcoeff=0.3, icoeff=0.3, factormax=2.0) if isinstance(solver, Adams) else {}
+    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol, **coefficients)
+    return pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
 
 
 def _jump_times(sc: Scenario, extra=()) -> Array | None:
@@ -266,13 +294,12 @@ def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
     dtype = sc.q0.dtype
     t0 = jnp.zeros((), dtype)
     ts = jnp.linspace(t0, sc.t1, config.n_save)
-    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
-    jumps = _jump_times(sc)
-    stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
+    solver = _solver(config, sc.controller.kind)
+    stepsize = _step_size_controller(config, solver, _jump_times(sc))
     events = _events(config)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field_jit),
-        _solver(config, sc.controller.kind),
+        solver,
         t0,
         sc.t1,
         config.dt0,

@@ -1,9 +1,11 @@
 """Solvers for the closed loop, as diffrax solvers: ``Tsit5`` (the default of every loop but the
-robust one), and for the stiff robust loop ``ESDIRK5`` (its default, see
-``simulation.solver_for``) and the Rosenbrock method ``Rodas4``.
+robust one) and ``Adams`` (variable-step Adams–Bashforth–Moulton), and for the stiff robust loop
+``ESDIRK5`` (its default, see ``simulation.solver_for``) and the Rosenbrock method ``Rodas4``.
 
 ``Tsit5`` is Tsitouras' 5(4) pair, diffrax's tableau, error estimate and dense output, with a
-stage loop laid out for ``jax.vmap``; see its docstring.
+stage loop laid out for ``jax.vmap``.  ``Adams`` needs two evaluations of the vector field per
+step against Tsit5's six, at about 1.2× the steps on the adaptive circle, but its step sequence
+is sensitive to rounding (see ``simulation.solver_for``); see its docstring.
 
 The robust law's boundary layer (gain ρ/ε) puts closed-loop eigenvalues at −1e3 … −1e4, so
 explicit solvers are stability-bound (tens of thousands of tiny steps), while diffrax's fully
@@ -205,6 +207,121 @@ class Tsit5(diffrax.AbstractAdaptiveSolver):
         y_error = jax.tree.map(lambda k: sum(float(_T5_E[j]) * k[j] for j in range(7)), ks)
         dense_info = dict(y0=y0, y1=y1, k=ks)
         return y1, y_error, dense_info, (jnp.array(False), f1), diffrax.RESULTS.successful
+
+
+class Adams(diffrax.AbstractAdaptiveSolver):
+    """Variable-step Adams–Bashforth–Moulton in PECE mode: predictor of order ``k``, corrector of
+    order ``k + 1`` (local extrapolation), two evaluations of the vector field per step.
+
+    Divided-difference form for variable steps (Hairer, Nørsett & Wanner, Solving ODEs I,
+    2nd ed., Sec. III.5; the formulation of Shampine & Gordon's DE/STEP): with
+    Φⱼ(n) = Πᵢ₌₀^{j−1}(tₙ − tₙ₋ᵢ₋₁) f[tₙ, …, tₙ₋ⱼ] and Φ*ⱼ(n) = βⱼ(n) Φⱼ(n),
+
+        p = yₙ + h Σ_{j<k} gⱼ(n) Φ*ⱼ(n),            (Adams–Bashforth, order k)
+        yₙ₊₁ = p + h g_k(n) Φ_k(n+1),  Φ_k(n+1) = f(tₙ₊₁, p) − Σ_{j<k} Φ*ⱼ(n),
+        error estimate h (g_k − g_{k−1}) Φ_k(n+1)   (order k + 1 against order k),
+
+    then f(tₙ₊₁, yₙ₊₁) starts the next step's differences.  The first step, and the first after
+    a jump of the vector field (``made_jump``; the differences are discarded), is an explicit
+    Euler step whose error is estimated against the trapezoidal rule (the same two evaluations:
+    f(tₙ, yₙ) and f at the Euler point, which is then exactly f(tₙ₊₁, yₙ₊₁)); the order then
+    rises by one per accepted step up to ``k``.  Every step evaluates the vector field exactly
+    twice (one ``lax.fori_loop`` over the two, the vector field traced once), so the members of a
+    vmapped batch never wait on one another within a step.  Dense output: cubic Hermite on
+    (yₙ, yₙ₊₁, fₙ, fₙ₊₁).
+
+    Why: on the smooth, non-stiff closed loops the step size is set by accuracy, and a step
+    costs 2 evaluations instead of Tsit5's 6 (adaptive circle, 24 s, rtol 1e-6: 1 770 steps
+    (147 rejected) against Tsit5's 1 489, the trajectory within 2e-6 rad of a DOP853 solve at
+    rtol 1e-11 on the save grid, Tsit5 within 1e-6).  Its stability region is small: not for
+    the stiff robust loop.  Use it with a PI step-size controller (see
+    ``simulation._step_size_controller``).  Its step sequence is sensitive to rounding on the
+    closed loop (see ``simulation.solver_for``; every controller setting tried, I or PI, step
+    ratios of 2, 5 or 10, orders 3 to 5, moved the step count under a 1e-15 change of q(0)).
+    """
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation
+    k: int = eqx.field(static=True, default=5)
+
+    def __check_init__(self):
+        if not 2 <= self.k <= 12:
+            raise ValueError(f"Adams.k: the predictor order must be in 2..12, got {self.k}")
+
+    def order(self, terms):
+        return self.k + 1
+
+    def init(self, terms, t0, t1, y0, args):
+        f = jax.eval_shape(terms.vf, t0, y0, args)
+        zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), f)
+        ts = jnp.zeros((self.k,), jnp.result_type(t0))
+        return ts, (zeros,) * self.k, jnp.array(0)  # order 0: restart on the first step
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        K = self.k
+        ts, phi, order = solver_state
+        restart = (order == 0) | made_jump
+        h = t1 - t0
+        # β_j(n) = Π_{i<j} (t_{n+1} − t_{n−i}) / (t_n − t_{n−i−1}) and g_j(n) = c_{j,1}, where
+        # c_{0,q} = 1/q, c_{j,q} = c_{j−1,q} − c_{j−1,q+1} h / (t_{n+1} − t_{n−j+1}); on a restart
+        # the past times are dummies (distinct, unused)
+        ts = jnp.where(restart, t0 - h * jnp.arange(K, dtype=ts.dtype), ts)
+        k = jnp.where(restart, 1, order)
+        T = [t1] + [ts[i] for i in range(K)]
+        beta = [jnp.ones_like(h)]
+        for j in range(1, K):
+            beta.append(beta[-1] * (T[0] - T[j]) / (T[1] - T[j + 1]))
+        c = [1.0 / q for q in range(1, K + 2)]
+        g = [c[0]]
+        for j in range(1, K + 1):
+            r = h / (T[0] - T[j])
+            c = [c[i] - c[i + 1] * r for i in range(len(c) - 1)]
+            g.append(c[0])
+        g_k = sum(jnp.where(k == j, g[j], 0.0) for j in range(1, K + 1))
+        g_km1 = sum(jnp.where(k == j + 1, g[j], 0.0) for j in range(K))
+        cast = lambda x, like: x.astype(like.dtype)  # noqa: E731
+
+        # Φ*_j(n) of the active orders j < k (zero above)
+        star = [jax.tree.map(lambda p: jnp.where(j < k, cast(beta[j] * p, p), 0.0), phi[j]) for j in range(K)]
+        pred = jax.tree.map(lambda y, *s: y + cast(h * sum(g[j] * s[j] for j in range(K)), y), y0, *star)
+
+        def corrector(fp):
+            phik = jax.tree.map(lambda f, *s: f - sum(s), fp, *star)
+            return phik, jax.tree.map(lambda p, d: p + cast(h * g_k * d, p), pred, phik)
+
+        def euler(f0):
+            return jax.tree.map(lambda y, f: y + cast(h * f, y), y0, f0)
+
+        def evaluation(i, F):
+            # evaluation 0: f(t_{n+1}, p), or f(t_n, y_n) on a restart;
+            # evaluation 1: f(t_{n+1}, y_{n+1}) of the corrected, or the Euler, value
+            yi = jax.tree.map(lambda a, b, cc, d: jnp.where(i == 0, jnp.where(restart, a, b), jnp.where(restart, cc, d)),
+                              y0, pred, euler(F[0]), corrector(F[0])[1])
+            ti = jnp.where((i == 0) & restart, t0, t1)
+            fi = terms.vf(ti, yi, args)
+            return jax.tree.map(lambda a, b: jnp.where(i == 0, b, a), F[0], fi), fi
+
+        zeros = jax.tree.map(jnp.zeros_like, phi[0])
+        F0, F1 = jax.lax.fori_loop(0, 2, evaluation, (zeros, zeros))
+        phik, yc = corrector(F0)
+        f0 = jax.tree.map(lambda a, b: jnp.where(restart, a, b), F0, phi[0])
+        y1 = jax.tree.map(lambda a, b: jnp.where(restart, a, b), euler(F0), yc)
+        y_error = jax.tree.map(lambda d, a, b: jnp.where(restart, cast(0.5 * h * (b - a), a), cast(h * (g_k - g_km1) * d, d)),
+                               phik, F0, F1)
+        # the next step's differences: Φ_0(n+1) = f_{n+1}, Φ_{j+1}(n+1) = Φ_j(n+1) − Φ*_j(n)
+        # (Φ*_0(n) = f_n, which on a restart is the first evaluation)
+        star[0] = jax.tree.map(lambda a, b: jnp.where(restart, a, b), F0, star[0])
+        new = [F1]
+        for j in range(K - 1):
+            new.append(jax.tree.map(lambda a, b: a - b, new[-1], star[j]))
+        ts_new = jnp.concatenate([jnp.asarray(t1, ts.dtype)[None], ts[:-1]])
+        state = (ts_new, tuple(new), jnp.minimum(k + 1, K))
+        dense_info = dict(y0=y0, y1=y1, k0=jax.tree.map(lambda f: cast(h * f, f), f0),
+                          k1=jax.tree.map(lambda f: cast(h * f, f), F1))
+        return y1, y_error, dense_info, state, diffrax.RESULTS.successful
 
 
 def _lu_unrolled(S):

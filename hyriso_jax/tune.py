@@ -42,7 +42,8 @@ import optax
 from jaxtyping import Array, Float
 
 from .batch import check_seed, pad_indices, sharded_vmap
-from .simulation import Scenario, SolverConfig, _events, _jump_times, _solver, _state0, _status, loop_terms
+from .simulation import (Scenario, SolverConfig, _events, _jump_times, _solver, _state0, _status, _step_size_controller,
+                         loop_terms)
 from .subtasks import JointLimits, ObstacleAvoidance
 from .uncertainty import UncertaintyModel, sample_key
 
@@ -247,11 +248,10 @@ def solve_costs(sc: Scenario, obj: Objective, config: SolverConfig) -> dict[str,
     zero = jnp.zeros((), sc.q0.dtype)
     y0["cost"] = {"error": zero, "effort": zero, "collision": zero}
     t0 = jnp.zeros((), sc.q0.dtype)
-    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
-    jumps = _jump_times(sc, extra=(obj.transient,))
-    stepsize = pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
+    solver = _solver(config, sc.controller.kind, reverse_mode=True)
+    stepsize = _step_size_controller(config, solver, _jump_times(sc, extra=(obj.transient,)))
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_cost_rates_jit), _solver(config, sc.controller.kind, reverse_mode=True), t0, sc.t1, config.dt0, y0, args=(sc, obj),
+        diffrax.ODETerm(_cost_rates_jit), solver, t0, sc.t1, config.dt0, y0, args=(sc, obj),
         saveat=diffrax.SaveAt(t1=True), stepsize_controller=stepsize, max_steps=config.max_steps, throw=False,
         event=_events(config), adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints),
     )

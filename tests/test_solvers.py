@@ -15,8 +15,8 @@ import pytest  # noqa: E402
 
 from hyriso_jax import config as hconfig  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
-from hyriso_jax.simulation import simulate  # noqa: E402
-from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Rodas4, Tsit5  # noqa: E402
+from hyriso_jax.simulation import SolverConfig, _step_size_controller, simulate  # noqa: E402
+from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Adams, Rodas4, Tsit5  # noqa: E402
 
 
 def _pendulum(t, y, args):
@@ -158,10 +158,12 @@ def test_auto_solver_picks_per_controller_kind():
     assert isinstance(_solver(auto, "robust"), ESDIRK5)
     for kind in ("adaptive", "exact", "nominal"):
         assert isinstance(_solver(auto, kind), Tsit5)
+    assert isinstance(_solver(SolverConfig(solver="adams"), "adaptive"), Adams)
     assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), Tsit5)  # a named solver is kept
     assert isinstance(_solver(SolverConfig(solver="diffrax_tsit5"), "adaptive"), diffrax.Tsit5)
     # a solve differentiated in reverse mode (the tuner) takes diffrax's Tsit5 (see _solver)
     assert isinstance(_solver(auto, "adaptive", reverse_mode=True), diffrax.Tsit5)
+    assert isinstance(_solver(SolverConfig(solver="adams"), "adaptive", reverse_mode=True), Adams)
     assert isinstance(_solver(auto, "robust", reverse_mode=True), ESDIRK5)
     # a run config that names no solver gets "auto", so a sweep's robust controller is not put
     # on the explicit solver of its (adaptive) nominal run
@@ -191,8 +193,9 @@ def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
 
 def _tsit5_solve(solver, w, jump=None, rtol=1e-8, dt0=None, y0=None, t1=10.0):
     """The forced oscillator, time-scaled by w; with ``jump`` its forcing switches sign there."""
-    pid = diffrax.PIDController(rtol=rtol, atol=rtol * 1e-2)
-    ctrl = diffrax.ConstantStepSize() if dt0 is not None else pid if jump is None else diffrax.ClipStepSizeController(pid, jump_ts=jump)
+    # the closed loop's step-size control (a PI controller for Adams)
+    ctrl = diffrax.ConstantStepSize() if dt0 is not None else _step_size_controller(
+        SolverConfig(rtol=rtol, atol=rtol * 1e-2), solver, jump)
     y0 = _Y0 if y0 is None else y0
     t0, t1 = (jnp.asarray(v, y0["q"].dtype) for v in (0.0, t1))  # float32 state: float32 times
 
@@ -208,7 +211,7 @@ def _tsit5_solve(solver, w, jump=None, rtol=1e-8, dt0=None, y0=None, t1=10.0):
     return sol.ys, sol.stats["num_steps"], sol.stats["num_rejected_steps"]
 
 
-_tsit5_jit = jax.jit(_tsit5_solve, static_argnums=0)
+_tsit5_jit = jax.jit(_tsit5_solve, static_argnums=(0, 3))
 
 
 def _max_diff(a, b):
@@ -256,3 +259,71 @@ def test_tsit5_runs_in_float32():
     ref, _, _ = _tsit5_solve(Tsit5(), 1.3, None, 1e-10, t1=2.0)
     assert all(v.dtype == jnp.float32 for v in jax.tree.leaves(ys))
     assert _max_diff(jax.tree.map(lambda v: v.astype(jnp.float64), ys), ref) < 1e-4
+
+
+# --- Adams: variable-step Adams–Bashforth–Moulton (PECE) --------------------------------------
+
+
+def test_adams_integrates_polynomials_of_its_order_exactly_on_variable_steps():
+    # y' = P(t), deg P = k: once the order has risen to k, the predictor (order k) plus the
+    # corrector (k + 1 points) integrate P exactly over any step, on any grid; the second
+    # component (y' = sin 3t) makes the step-size controller vary the steps
+    coeffs = np.array([0.3, -1.2, 0.7, 0.25, -0.05, 0.004])  # degree 5 = Adams().k
+
+    def vf(t, y, args):
+        return {"p": sum(c * t**i for i, c in enumerate(coeffs)) * jnp.ones(1), "s": jnp.sin(3.0 * t) * jnp.ones(1)}
+
+    y0 = {"p": jnp.zeros(1), "s": jnp.zeros(1)}
+    controller = _step_size_controller(SolverConfig(rtol=1e-7, atol=1e-9), Adams(), None)  # the closed loop's
+    sol = diffrax.diffeqsolve(diffrax.ODETerm(vf), Adams(), 0.0, 6.0, 1e-3, y0, saveat=diffrax.SaveAt(steps=True),
+                              stepsize_controller=controller, max_steps=2000)
+    n = int(sol.stats["num_accepted_steps"])
+    t = np.concatenate([[0.0], np.asarray(sol.ts[:n])])
+    y = np.concatenate([[0.0], np.asarray(sol.ys["p"][:n, 0])])
+    exact = np.polynomial.polynomial.polyval(t, np.concatenate([[0.0], coeffs / np.arange(1, 7)]))
+    h = np.diff(t)
+    assert n > 40 and h[5:].max() > 1.5 * h[5:].min(), (n, h.min(), h.max())  # variable steps
+    # step 0 is the Euler start, steps 1..3 run at orders 2..4, from step 4 on at order 5
+    np.testing.assert_allclose(np.diff(y)[4:], np.diff(exact)[4:], rtol=0, atol=1e-12)
+    # ... and the Euler start errs by −h²P′(0)/2 + O(h³)
+    np.testing.assert_allclose(np.diff(exact)[0] - np.diff(y)[0], h[0] ** 2 * coeffs[1] / 2, rtol=1e-3)
+
+
+def _adams_jit(w, jump, rtol=1e-8):
+    return _tsit5_solve(Adams(), w, jump, rtol)
+
+
+def test_adams_with_jumps_matches_a_tight_reference_and_vmaps_like_single_solves():
+    # the forcing of members 0 and 2 jumps (the differences must restart there), member 1's
+    # jump lies past the horizon; a batch restarting some members must not change the others
+    ws, jumps = jnp.array([0.8, 1.0, 1.3]), jnp.array([[2.5], [20.0], [7.1]])
+    batched = jax.jit(jax.vmap(_adams_jit))(ws, jumps)
+    single = jax.jit(_adams_jit)
+    for i in range(3):
+        ys, n, _ = single(ws[i], jumps[i])
+        ref, _, _ = jax.jit(lambda w, j: _tsit5_solve(diffrax.Tsit5(), w, j, 1e-12))(ws[i], jumps[i])
+        assert int(n) == int(batched[1][i])
+        assert _max_diff(ys, jax.tree.map(lambda l: l[i], batched[0])) < 1e-12
+        assert _max_diff(ys, ref) < 1e-6, _max_diff(ys, ref)
+
+
+def test_adams_runs_in_float32_and_checks_its_order():
+    y0 = jax.tree.map(lambda v: v.astype(jnp.float32), _Y0)
+    ys, _, _ = _tsit5_solve(Adams(), jnp.float32(1.3), None, 1e-5, y0=y0, t1=2.0)
+    ref, _, _ = _tsit5_solve(Tsit5(), 1.3, None, 1e-10, t1=2.0)
+    assert all(v.dtype == jnp.float32 for v in jax.tree.leaves(ys))
+    assert _max_diff(jax.tree.map(lambda v: v.astype(jnp.float64), ys), ref) < 1e-3
+    with pytest.raises(ValueError, match="Adams.k"):
+        Adams(k=1)
+
+
+def test_adaptive_loop_adams_matches_tight_reference():
+    # on the adaptive loop (its start-up included) against Dopri8 at rtol 1e-10
+    rc = with_horizon(hconfig.load_run("configs/paper/circle_adaptive.toml"), 3.0, 301)
+    tr = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="adams"))
+    ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-10, atol=1e-12))
+    assert int(tr.status) == 0 and int(ref.status) == 0
+    dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
+    assert dev < 1e-5, dev
+    thd = np.max(np.abs(np.asarray(tr.theta_hat) - np.asarray(ref.theta_hat)))
+    assert thd < 1e-4 * np.max(np.abs(np.asarray(ref.theta_hat))), thd
