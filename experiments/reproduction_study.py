@@ -168,8 +168,9 @@ def sweep_config(part: Part, runs, a):
         h_max = a.horizon["lines"]
     n_save = QUICK["n_save"] if a.quick else int(round(SAVE_RATE * h_max)) + 1
     # one n_save per family: one compile per structure; one solver for both controllers unless
-    # --solver auto (the committed N = 1000 study ran both on Tsit5)
-    solver = dataclasses.replace(solver, n_save=n_save, solver=a.solver)
+    # --solver auto (the committed N = 1000 study ran both on Tsit5, with the runaway event at
+    # the then default ‖q̇‖ > 1 000; both are kept, so that its sweeps stay valid)
+    solver = dataclasses.replace(solver, n_save=n_save, solver=a.solver, qd_stop=1e3)
     sc = dataclasses.replace(sc, t1=jnp.asarray(part.horizon, sc.t1.dtype))
     robot = sc.plant
     ctrls = study.study_controllers(robot, **({"feedforward": False} if fam == "circle_ff" else {}))

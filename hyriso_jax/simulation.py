@@ -80,6 +80,13 @@ class SolverConfig:
     recomputation; more checkpoints = less recomputation and more memory, see
     ``hyriso_jax.tune``).  ``sigma_stop`` and ``qd_stop`` are the terminal events' thresholds
     (σ_min(J) and ‖q̇‖∞ [rad/s or 1/s]).
+
+    ``qd_stop = 100``: on the adaptive circle with ±20 % plants the successful runs peak at
+    15 rad/s (256 samples; the robust ones at 3.3), while a run that diverges near the singular
+    configuration passes 100 rad/s about 1e-4 s before 1 000 and spent 40–50 % of its steps in
+    between (Tsit5 900 of 1 990), which a vmapped batch waits for: at B = 1024 the batch's
+    maximum fell from 2 404 to 1 933 Tsit5 steps, with the same statuses (the default was 1 000
+    until 2026-12-15; the committed reproduction study keeps that value).
     """
 
     solver: str = "auto"
@@ -89,7 +96,7 @@ class SolverConfig:
     n_save: int = 1201
     dt0: float | None = None
     sigma_stop: float = 1e-4
-    qd_stop: float = 1e3
+    qd_stop: float = 100.0
     checkpoints: int | None = None
 
     def __post_init__(self):
