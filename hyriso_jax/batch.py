@@ -41,12 +41,24 @@ def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Contro
     return out
 
 
-def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int):
+def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_batch: int | None = None):
     """``jax.vmap(lambda i: fn(i, operands))(indices)``, with the indices split over the first
     ``n_devices`` local devices by ``jax.shard_map`` (each device runs its own vmapped solve;
     ``operands`` are replicated).  B must be a multiple of ``n_devices``.  Call it inside ``jit``;
-    it is differentiable (the tuner takes gradients through it)."""
-    per_slice = lambda idx, ops: jax.vmap(lambda i: fn(i, ops))(idx)  # noqa: E731
+    it is differentiable (the tuner takes gradients through it).
+
+    ``sub_batch``: each device runs its slice as consecutive vmapped sub-batches of this width
+    (``jax.lax.map`` with ``batch_size``; it must divide the slice), each solve stopping at its
+    own slowest member."""
+
+    def per_slice(idx, ops):
+        one = lambda i: fn(i, ops)  # noqa: E731
+        if sub_batch is None or sub_batch >= idx.shape[0]:
+            return jax.vmap(one)(idx)
+        if idx.shape[0] % sub_batch:
+            raise ValueError(f"sub_batch: {sub_batch} does not divide the per-device batch of {idx.shape[0]}")
+        return jax.lax.map(one, idx, batch_size=sub_batch)
+
     if n_devices == 1:
         return per_slice(indices, operands)
     mesh = jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
@@ -74,13 +86,30 @@ def check_seed(seed) -> None:
         raise ValueError(f"seed: must be an integer in [0, 2**32), got {seed}")
 
 
+# On a CPU a device runs wide batches as consecutive sub-batches of at most this width: the
+# vmapped closed loop's working set then stays in the caches.  B = 1024 of the adaptive circle
+# (24 s, Tsit5, one device, one process, 2026-12-15): 7.4–7.7 ms per sample in sub-batches of
+# 256, 8.5 in 512, 9.7–10.7 as one vmap.  Accelerators keep the whole slice in one vmap.
+_CPU_SUB_BATCH = 256
+
+
+def _sub_batch(width: int) -> int | None:
+    """The sub-batch width for a per-device slice of ``width`` (None: one vmap): the slice in
+    equal parts of at most ``_CPU_SUB_BATCH`` on a CPU, if such parts exist."""
+    if jax.default_backend() != "cpu" or width <= _CPU_SUB_BATCH:
+        return None
+    parts = -(-width // _CPU_SUB_BATCH)
+    return width // parts if width % parts == 0 else None
+
+
 @eqx.filter_jit
 def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
     def one(i, ops):
         seed_, nominal_, controllers_, model_ = ops
         return _one_sample(i, seed_, nominal_, controllers_, model_, config)
 
-    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices)
+    sub = _sub_batch(indices.shape[0] // n_devices)
+    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices, sub)
 
 
 def batch_metrics(

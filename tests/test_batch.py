@@ -261,6 +261,21 @@ def test_large_batch_equals_small_chunks(cfg, sweep16):
     assert_same_results(big, sweep16["r"], _result_keys(sweep16["r"]), rows_a=slice(0, N))
 
 
+def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
+    """A device's slice run as consecutive vmapped sub-batches (what a CPU does with wide
+    batches, ``batch._CPU_SUB_BATCH``; set to 4 here) gives the per-sample results of one vmap."""
+    from hyriso_jax.batch import _sub_batch
+
+    monkeypatch.setattr(hyriso_jax.batch, "_CPU_SUB_BATCH", 4)
+    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9)] == [None, 4, None, 4, 3]
+    sub = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(12),
+                                         cfg.run.solver, n_devices=1)
+    sub = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(sub).items()}
+    assert_same_results(sub, sweep16["r"], _result_keys(sweep16["r"]), rows_b=slice(0, 12))
+    with pytest.raises(ValueError, match="sub_batch: 5 does not divide"):
+        hyriso_jax.batch.sharded_vmap(lambda i, ops: i, jnp.arange(8), (), 1, sub_batch=5)
+
+
 def assert_nested_close(a, b, path="summary", rtol=1e-12):
     """Equal JSON trees, numbers to rtol (chunks of 4 and 8 differ in the last bits of sums)."""
     if isinstance(a, dict):
