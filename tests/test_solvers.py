@@ -253,12 +253,13 @@ def test_tsit5_reverse_mode_gradient_matches_diffrax_tsit5():
     assert abs(g) > 1e-3 and abs(g - g_ref) <= 1e-9 * abs(g_ref) and abs(g - fd) <= 1e-5 * abs(fd), (g, g_ref, fd)
 
 
-def test_tsit5_runs_in_float32():
+@pytest.mark.parametrize("solver, tol", [(Tsit5(), 1e-4), (Adams(), 1e-3)], ids=["tsit5", "adams"])
+def test_runs_in_float32(solver, tol):
     y0 = jax.tree.map(lambda v: v.astype(jnp.float32), _Y0)
-    ys, _, _ = _tsit5_solve(Tsit5(), jnp.float32(1.3), None, 1e-5, y0=y0, t1=2.0)
+    ys, _, _ = _tsit5_solve(solver, jnp.float32(1.3), None, 1e-5, y0=y0, t1=2.0)
     ref, _, _ = _tsit5_solve(Tsit5(), 1.3, None, 1e-10, t1=2.0)
     assert all(v.dtype == jnp.float32 for v in jax.tree.leaves(ys))
-    assert _max_diff(jax.tree.map(lambda v: v.astype(jnp.float64), ys), ref) < 1e-4
+    assert _max_diff(jax.tree.map(lambda v: v.astype(jnp.float64), ys), ref) < tol
 
 
 # --- Adams: variable-step Adams–Bashforth–Moulton (PECE) --------------------------------------
@@ -307,13 +308,8 @@ def test_adams_with_jumps_matches_a_tight_reference_and_vmaps_like_single_solves
         assert _max_diff(ys, ref) < 1e-6, _max_diff(ys, ref)
 
 
-def test_adams_runs_in_float32_and_checks_its_order():
-    y0 = jax.tree.map(lambda v: v.astype(jnp.float32), _Y0)
-    ys, _, _ = _tsit5_solve(Adams(), jnp.float32(1.3), None, 1e-5, y0=y0, t1=2.0)
-    ref, _, _ = _tsit5_solve(Tsit5(), 1.3, None, 1e-10, t1=2.0)
-    assert all(v.dtype == jnp.float32 for v in jax.tree.leaves(ys))
-    assert _max_diff(jax.tree.map(lambda v: v.astype(jnp.float64), ys), ref) < 1e-3
-    with pytest.raises(ValueError, match="Adams.k"):
+def test_adams_checks_its_order():
+    with pytest.raises(ValueError, match="Adams.k: the predictor order must be in 2..12, got 1"):
         Adams(k=1)
 
 
