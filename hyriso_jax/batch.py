@@ -88,7 +88,7 @@ def check_seed(seed) -> None:
 
 # On a CPU a device runs wide batches as consecutive sub-batches of at most this width: the
 # vmapped closed loop's working set then stays in the caches.  B = 1024 of the adaptive circle
-# (24 s, Tsit5, one device, one process, 2026-12-15): 7.4–7.7 ms per sample in sub-batches of
+# (24 s, Tsit5, one device, one process, 2026-12-15): 7.4–7.9 ms per sample in sub-batches of
 # 256, 8.5 in 512, 9.7–10.7 as one vmap.  Accelerators keep the whole slice in one vmap.
 _CPU_SUB_BATCH = 256
 

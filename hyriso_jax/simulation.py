@@ -228,7 +228,7 @@ def _solver(config: SolverConfig, kind: str, reverse_mode: bool = False):
     15.6 s), while its forward advantage is in wide vmapped batches.  Reverse mode through
     ``Adams`` works but has not been measured."""
     name = solver_for(config.solver, kind)
-    if reverse_mode and name == "tsit5":
+    if name == "tsit5" and reverse_mode:
         name = "diffrax_tsit5"
     if name == "tsit5":
         from .solvers import Tsit5
