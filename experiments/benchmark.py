@@ -168,8 +168,10 @@ def _release_compiled():
 
 
 def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, kinds: list[str], loop_n: int,
-                scipy_n: int, save=lambda out: None, scipy_repeat: int = 1) -> dict:
-    """``save(partial)`` is called after each controller, so an interrupted run keeps those."""
+                scipy_n: int, save=lambda out: None, scipy_repeat: int = 1, repeat: int = 1) -> dict:
+    """``save(partial)`` is called after each controller, so an interrupted run keeps those.
+    Each batch is timed ``repeat`` times (the same samples) and the fastest counts,
+    as LSODA's fastest of ``scipy_repeat`` solves does."""
     out = {}
     for entry in kinds:
         kind, _, solver = entry.partition(":")  # "robust:tsit5": the robust loop on another solver
@@ -187,11 +189,14 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
             t0 = time.perf_counter()
             jax.block_until_ready(batch_metrics(short, ctrls, model, 0, idx, rc.solver))
             first = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx + B, rc.solver))
-            wall = time.perf_counter() - t0
+            walls = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx + B, rc.solver))
+                walls.append(time.perf_counter() - t0)
+            wall = min(walls)
             steps = np.asarray(res[kind]["n_steps"])
-            rows.append({"B": B, "compile_plus_first_s": first, "wall_s": wall, "per_sample_s": wall / B,
+            rows.append({"B": B, "compile_plus_first_s": first, "wall_s": wall, "walls_s": walls, "per_sample_s": wall / B,
                          "samples_per_s": B / wall, "max_steps": int(steps.max()), "mean_steps": float(steps.mean()),
                          "failed": int((np.asarray(res[kind]["status"]) != 0).sum())})
             print(f"  {kind} B={B:5d}: {wall:8.2f}s  {B / wall:8.2f} samples/s  steps mean {steps.mean():.0f} max {steps.max()}", flush=True)
@@ -371,7 +376,9 @@ def write_markdown(path: Path, res: dict) -> None:
         L.append("")
     if "batch" in res:
         for kind, b in res["batch"].items():
+            n_rep = len(b["rows"][0].get("walls_s", [0])) if b["rows"] else 1
             L += [f"## Batch: circle, {kind} ({b['solver']}, rtol {b['rtol']:g}, atol {b['atol']:g}, {b['horizon_s']:g} s)", "",
+                  f"wall: the fastest of {n_rep} timed call(s) of the same samples.", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
                   f"(the median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each; tip agreement with the "
                   f"JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
@@ -418,6 +425,7 @@ def main(argv=None):
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
+    p.add_argument("--batch-repeat", type=int, default=2, help="timed calls per batch size; the fastest counts")
     p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
@@ -465,7 +473,8 @@ def main(argv=None):
             save()
 
         bench_batch(args.quick, sizes, horizon, args.controllers.split(","), 1 if args.quick else args.loop_samples,
-                    1 if args.quick else args.scipy_samples, save_batch, 1 if args.quick else args.scipy_repeat)
+                    1 if args.quick else args.scipy_samples, save_batch, 1 if args.quick else args.scipy_repeat,
+                    1 if args.quick else args.batch_repeat)
     if "tuning" in sections:
         print("tuning:", flush=True)
         res["tuning"] = bench_tuning(2 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),
