@@ -1,11 +1,9 @@
 """Batches of sampled plants under one or more controllers in one jit-compiled call.
 
 ``batch_metrics`` samples plant i from ``(seed, i)``, runs every controller on it and returns
-per-sample metrics and status: a vmapped solve over the samples, wrapped in ``jax.shard_map``
-over all local devices (an adaptive-step while-loop auto-sharded by ``jit`` is very slow, so
-each device runs its own vmapped solve on its slice of the indices).  On a CPU a device streams
-a slice wider than 256 through 256 solver slots (``stream.stream_solve``): a slot whose sample
-has finished takes the next one, so no sample holds the others back.  Multi-host: initialise
+per-sample metrics and status: ``jax.vmap`` over the samples, wrapped in ``jax.shard_map`` over
+all local devices (an adaptive-step while-loop auto-sharded by ``jit`` is very slow, so each
+device runs its own vmapped solve on its slice of the indices).  Multi-host: initialise
 ``jax.distributed`` first; ``jax.devices()`` then spans every host and the same call shards
 over all of them (see the README).
 """
@@ -24,39 +22,43 @@ from jaxtyping import Array, Int
 from .controllers import Controller
 from .metrics import run_metrics
 from .parameters import theta
-from .simulation import Scenario, SolveOutput, SolverConfig, _trajectory
-from .stream import stream_solve
+from .simulation import Scenario, SolverConfig, _solve, _trajectory
 from .uncertainty import UncertaintyModel, sample_key
 
 
-def _sample_metrics(sc: Scenario, ctrl: Controller, th_true, sol: SolveOutput, config: SolverConfig) -> dict:
-    m = run_metrics(_trajectory(sc, config, sol), sc)
-    m["theta_error_norm"] = jnp.sqrt(jnp.sum((ctrl.theta0 - th_true) ** 2))  # ‖Θ₀ − Θ₂‖
-    m["bound_holds"] = m["theta_error_norm"] <= ctrl.rho  # eq. (11) with the configured ρ
-    return m
-
-
-def _chunk(indices, seed, nominal: Scenario, controllers: Mapping[str, Controller], model: UncertaintyModel,
-           config: SolverConfig, width: int):
-    """The samples ``indices`` of one device: sampled plants, one streamed solve per controller
-    (``stream.stream_solve`` with ``width`` slots) and per-sample metrics."""
-    scs = jax.vmap(lambda i: model.sample_scenario(sample_key(seed, i), nominal))(indices)
-    p = scs.plant
-    out = {"index": indices, "params": jnp.concatenate([p.lengths, p.values, p.gains], axis=-1)}
-    th_true = jax.vmap(theta)(p)
-    n = indices.shape[0]
+def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Controller], model: UncertaintyModel,
+                config: SolverConfig):
+    sc = model.sample_scenario(sample_key(seed, index), nominal)
+    th_true = theta(sc.plant)
+    out = {"index": index, "params": jnp.concatenate([sc.plant.lengths, sc.plant.values, sc.plant.gains])}
     for name, ctrl in controllers.items():
-        ctrl_n = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape) if eqx.is_array(a) else a, ctrl)
-        sci = eqx.tree_at(lambda s: s.controller, scs, ctrl_n)
-        sol = stream_solve(sci, config, width)
-        out[name] = jax.vmap(lambda sc, th, so: _sample_metrics(sc, ctrl, th, so, config))(sci, th_true, sol)
+        sci = eqx.tree_at(lambda s: s.controller, sc, ctrl)
+        traj = _trajectory(sci, config, _solve(sci, config))
+        m = run_metrics(traj, sci)
+        m["theta_error_norm"] = jnp.sqrt(jnp.sum((ctrl.theta0 - th_true) ** 2))  # ‖Θ₀ − Θ₂‖
+        m["bound_holds"] = m["theta_error_norm"] <= ctrl.rho  # eq. (11) with the configured ρ
+        out[name] = m
     return out
 
 
-def shard_over_devices(per_slice, indices: Int[Array, " B"], operands, n_devices: int):
-    """``per_slice(indices, operands)`` with the indices split over the first ``n_devices``
-    local devices by ``jax.shard_map`` (``operands`` replicated; ``per_slice`` returns arrays
-    with a leading axis of its slice's length).  B must be a multiple of ``n_devices``."""
+def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_batch: int | None = None):
+    """``jax.vmap(lambda i: fn(i, operands))(indices)``, with the indices split over the first
+    ``n_devices`` local devices by ``jax.shard_map`` (each device runs its own vmapped solve;
+    ``operands`` are replicated).  B must be a multiple of ``n_devices``.  Call it inside ``jit``;
+    it is differentiable (the tuner takes gradients through it).
+
+    ``sub_batch``: each device runs its slice as consecutive vmapped sub-batches of this width
+    (``jax.lax.map`` with ``batch_size``; it must divide the slice), each solve stopping at its
+    own slowest member."""
+
+    def per_slice(idx, ops):
+        one = lambda i: fn(i, ops)  # noqa: E731
+        if sub_batch is None or sub_batch >= idx.shape[0]:
+            return jax.vmap(one)(idx)
+        if idx.shape[0] % sub_batch:
+            raise ValueError(f"sub_batch: {sub_batch} does not divide the per-device batch of {idx.shape[0]}")
+        return jax.lax.map(one, idx, batch_size=sub_batch)
+
     if n_devices == 1:
         return per_slice(indices, operands)
     mesh = jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
@@ -68,13 +70,6 @@ def shard_over_devices(per_slice, indices: Int[Array, " B"], operands, n_devices
 
     f = jax.shard_map(per_device, mesh=mesh, in_specs=(P("samples"), P()), out_specs=P("samples"), check_vma=False)
     return f(indices, arrays)
-
-
-def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int):
-    """``jax.vmap(lambda i: fn(i, operands))(indices)``, sharded over devices as
-    :func:`shard_over_devices` does (each device runs its own vmapped solve).  Call it inside
-    ``jit``; it is differentiable (the tuner takes gradients through it)."""
-    return shard_over_devices(lambda idx, ops: jax.vmap(lambda i: fn(i, ops))(idx), indices, operands, n_devices)
 
 
 def pad_indices(indices, n_devices: int) -> tuple[np.ndarray, int]:
@@ -91,25 +86,30 @@ def check_seed(seed) -> None:
         raise ValueError(f"seed: must be an integer in [0, 2**32), got {seed}")
 
 
-# The number of slots of a streamed solve on a CPU device (``stream.stream_solve``): the
-# vmapped closed loop's working set then stays in the caches (B = 1024 of the adaptive circle,
-# 24 s, Tsit5, one device, 2026-12-15: 7.4–7.9 ms per sample in consecutive sub-batches of 256,
-# 8.5 in 512, 9.7–10.7 as one vmap).  Accelerators get one slot per sample of their slice.
-_CPU_WIDTH = 256
+# On a CPU a device runs wide batches as consecutive sub-batches of at most this width: the
+# vmapped closed loop's working set then stays in the caches.  B = 1024 of the adaptive circle
+# (24 s, Tsit5, one device, one process, 2026-12-15): 7.4–7.9 ms per sample in sub-batches of
+# 256, 8.5 in 512, 9.7–10.7 as one vmap.  Accelerators keep the whole slice in one vmap.
+_CPU_SUB_BATCH = 256
 
 
-def _width(n: int) -> int:
-    """The slots of a streamed solve of ``n`` samples on one device."""
-    return min(n, _CPU_WIDTH) if jax.default_backend() == "cpu" else n
+def _sub_batch(width: int) -> int | None:
+    """The sub-batch width for a per-device slice of ``width`` (None: one vmap): the slice in
+    equal parts of at most ``_CPU_SUB_BATCH`` on a CPU, if such parts exist."""
+    if jax.default_backend() != "cpu" or width <= _CPU_SUB_BATCH:
+        return None
+    parts = -(-width // _CPU_SUB_BATCH)
+    return width // parts if width % parts == 0 else None
 
 
 @eqx.filter_jit
 def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
-    def per_slice(idx, ops):
+    def one(i, ops):
         seed_, nominal_, controllers_, model_ = ops
-        return _chunk(idx, seed_, nominal_, controllers_, model_, config, _width(idx.shape[0]))
+        return _one_sample(i, seed_, nominal_, controllers_, model_, config)
 
-    return shard_over_devices(per_slice, indices, (seed, nominal, controllers, model), n_devices)
+    sub = _sub_batch(indices.shape[0] // n_devices)
+    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices, sub)
 
 
 def batch_metrics(

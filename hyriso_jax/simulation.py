@@ -282,25 +282,16 @@ def _jump_times(sc: Scenario, extra=()) -> Array | None:
     return jnp.where((ts > 0) & (ts < sc.t1), ts, sc.t1 + 1.0)
 
 
-def _singular(config: SolverConfig, y: dict, sc: Scenario) -> Array:
-    return damped_pinv(tip_jacobian(sc.plant, y["q"]), 0.0, 0.0)[1] < config.sigma_stop
-
-
-def _runaway(config: SolverConfig, y: dict) -> Array:
-    bad = jnp.any(jnp.stack([jnp.any(~jnp.isfinite(l)) for l in jax.tree.leaves(y)]))
-    return bad | (jnp.max(jnp.abs(y["qd"])) > config.qd_stop)
-
-
 def _events(config: SolverConfig):
-    """The terminal events: ``singular`` (σ_min(J) < ``sigma_stop``) and ``runaway`` (a
-    non-finite state or ‖q̇‖∞ > ``qd_stop``)."""
-
     def singular(t, y, args, **kw):
         sc = args[0] if isinstance(args, tuple) else args  # args = scenario or (scenario, extra)
-        return _singular(config, y, sc)
+        J = tip_jacobian(sc.plant, y["q"])
+        return damped_pinv(J, 0.0, 0.0)[1] < config.sigma_stop
 
     def runaway(t, y, args, **kw):
-        return _runaway(config, y)
+        leaves = jax.tree.leaves(y)
+        bad = jnp.any(jnp.stack([jnp.any(~jnp.isfinite(l)) for l in leaves]))
+        return bad | (jnp.max(jnp.abs(y["qd"])) > config.qd_stop)
 
     return diffrax.Event({"singular": singular, "runaway": runaway})
 
@@ -330,34 +321,17 @@ def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
     )
 
 
-def status_code(result, singular, runaway) -> Array:
-    """``STATUS`` index of a solve from its diffrax result and its event masks."""
-    R = diffrax.RESULTS
-    code = jnp.where(result == R.successful, 0, jnp.where(result == R.max_steps_reached, 1, 4))
-    code = jnp.where(singular, 2, code)
-    return jnp.where(runaway, 3, code).astype(jnp.int32)
-
-
 def _status(sol: diffrax.Solution) -> Array:
+    R = diffrax.RESULTS
     ev = sol.event_mask
-    return status_code(sol.result, ev["singular"], ev["runaway"])
+    code = jnp.where(sol.result == R.successful, 0, jnp.where(sol.result == R.max_steps_reached, 1, 4))
+    if ev is not None:
+        code = jnp.where(ev["singular"], 2, code)
+        code = jnp.where(ev["runaway"], 3, code)
+    return code.astype(jnp.int32)
 
 
-class SolveOutput(NamedTuple):
-    """What a trajectory needs of a solve: the state on the save grid (inf where not reached),
-    the ``STATUS`` code and the step counts (``n_steps`` includes the rejected steps)."""
-
-    ys: dict
-    status: Array
-    n_steps: Array
-    n_rejected: Array
-
-
-def _output(sol: diffrax.Solution) -> SolveOutput:
-    return SolveOutput(sol.ys, _status(sol), sol.stats["num_steps"], sol.stats["num_rejected_steps"])
-
-
-def _trajectory(sc: Scenario, config: SolverConfig, sol: SolveOutput) -> Trajectory:
+def _trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Trajectory:
     y0 = _state0(sc)
     t = jnp.linspace(jnp.zeros((), sc.t1.dtype), sc.t1, config.n_save)  # the grid (diffrax puts inf past an event)
     valid = jnp.all(jnp.stack([jnp.all(jnp.isfinite(l), axis=tuple(range(1, l.ndim))) for l in jax.tree.leaves(sol.ys)]), 0)
@@ -368,6 +342,7 @@ def _trajectory(sc: Scenario, config: SolverConfig, sol: SolveOutput) -> Traject
     if sc.obstacles is not None:
         dist = nan(jax.vmap(lambda qi: sc.obstacles.distances(sc.plant, qi))(ys["q"]))
     t_end = jnp.max(jnp.where(valid, t, t[0]))
+    stats = sol.stats
     return Trajectory(
         t=t,
         q=nan(ys["q"]),
@@ -382,14 +357,14 @@ def _trajectory(sc: Scenario, config: SolverConfig, sol: SolveOutput) -> Traject
         damping=nan(lt.damping),
         obstacle_distance=dist,
         valid=valid,
-        status=sol.status,
+        status=_status(sol),
         t_end=t_end,
-        n_steps=sol.n_steps,
-        n_rejected=sol.n_rejected,
+        n_steps=stats["num_steps"],
+        n_rejected=stats["num_rejected_steps"],
     )
 
 
 @eqx.filter_jit
 def simulate(scenario: Scenario, config: SolverConfig = SolverConfig()) -> Trajectory:
     """Integrate the closed loop of ``scenario`` and return its :class:`Trajectory`."""
-    return _trajectory(scenario, config, _output(_solve(scenario, config)))
+    return _trajectory(scenario, config, _solve(scenario, config))

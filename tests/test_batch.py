@@ -121,13 +121,13 @@ def sweep16(cfg, tmp_path_factory):
 # ---------------------------------------------------------------------------------------------
 def test_no_retrace_for_new_seeds_indices_gains_and_model_values(cfg, monkeypatch):
     traced = {"n": 0}
-    original = hyriso_jax.batch._chunk
+    original = hyriso_jax.batch._one_sample
 
     def counting(*args, **kwargs):  # runs only while _batch_sharded is being traced
         traced["n"] += 1
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(hyriso_jax.batch, "_chunk", counting)
+    monkeypatch.setattr(hyriso_jax.batch, "_one_sample", counting)
     events = []
     recording = {"on": False}
 
@@ -261,21 +261,19 @@ def test_large_batch_equals_small_chunks(cfg, sweep16):
     assert_same_results(big, sweep16["r"], _result_keys(sweep16["r"]), rows_a=slice(0, N))
 
 
-def test_streamed_slots_equal_one_vmap(cfg, sweep16, monkeypatch):
-    """A device's samples streamed through fewer slots than samples (what a CPU does with wide
-    batches, ``batch._CPU_WIDTH``; 4 slots for 12 samples here, so that slots are refilled with
-    new samples while others are still running) give the per-sample results of one slot per
-    sample, which equal single solves (``test_sweep_samples_equal_single_solves``)."""
-    from hyriso_jax.batch import _width
+def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
+    """A device's slice run as consecutive vmapped sub-batches (what a CPU does with wide
+    batches, ``batch._CPU_SUB_BATCH``; set to 4 here) gives the per-sample results of one vmap."""
+    from hyriso_jax.batch import _sub_batch
 
-    monkeypatch.setattr(hyriso_jax.batch, "_CPU_WIDTH", 4)
-    assert [_width(n) for n in (1, 4, 12)] == [1, 4, 4]
+    monkeypatch.setattr(hyriso_jax.batch, "_CPU_SUB_BATCH", 4)
+    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9)] == [None, 4, None, 4, 3]
     sub = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(12),
                                          cfg.run.solver, n_devices=1)
     sub = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(sub).items()}
-    steps = sub["adaptive/n_steps"]
-    assert np.ptp(steps) > 0, "the test needs samples of different lengths, so that slots free up at different times"
     assert_same_results(sub, sweep16["r"], _result_keys(sweep16["r"]), rows_b=slice(0, 12))
+    with pytest.raises(ValueError, match="sub_batch: 5 does not divide"):
+        hyriso_jax.batch.sharded_vmap(lambda i, ops: i, jnp.arange(8), (), 1, sub_batch=5)
 
 
 def assert_nested_close(a, b, path="summary", rtol=1e-12):
@@ -392,15 +390,3 @@ def test_large_seed_rejected_by_config_or_supported_by_batch(cfg):
         plant = big_cfg.model.sample_scenario(hyriso_jax.uncertainty.sample_key(big, i), cfg.run.scenario).plant
         np.testing.assert_allclose(np.asarray(res["params"][i]),
                                    np.concatenate([plant.lengths, plant.values, plant.gains]), rtol=1e-15)
-
-
-def test_failed_samples_streamed_through_two_slots(fail_cfg, fail_sweep, monkeypatch):
-    """Failing plants streamed through 2 slots (so that a failed sample's slot is refilled while
-    the other runs on): every sample's status, step counts and metrics as in the sweep's chunks."""
-    monkeypatch.setattr(hyriso_jax.batch, "_CPU_WIDTH", 2)
-    res = hyriso_jax.batch.batch_metrics(fail_cfg.run.scenario, fail_cfg.controllers, fail_cfg.model, fail_cfg.seed,
-                                         np.arange(N_FAIL), fail_cfg.run.solver, n_devices=1)
-    res = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(res).items()}
-    r = fail_sweep["r"]
-    assert 0 < np.sum(r["adaptive/status"] != 0) < N_FAIL
-    assert_same_results(res, r, _result_keys(r))
