@@ -38,7 +38,10 @@ from pathlib import Path
 
 import jax
 
+from hyriso_jax.xla_flags import enable_cpu_loop_kernels  # noqa: E402
+
 jax.config.update("jax_enable_x64", True)
+enable_cpu_loop_kernels()  # as the CLI does; XLA_FLAGS with ...byte_threshold=0 measures without
 
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -362,7 +365,8 @@ def bench_tuning(B: int, horizon: float, checkpoints: list[str]) -> list[dict]:
 
 def write_markdown(path: Path, res: dict) -> None:
     L = [f"# hyriso_jax benchmark ({res['meta']['date']}, {res['meta']['machine']})", ""]
-    L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within one run (one section).", ""]
+    L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within one run (one section).",
+          f"XLA_FLAGS: `{res['meta'].get('xla_flags') or '(none)'}`.", ""]
     dated = {k: m["date"] for k, m in res.get("section_meta", {}).items() if m.get("date") != res["meta"]["date"]}
     if dated:
         L += ["Sections kept from earlier runs: " + ", ".join(f"{k} ({d})" for k, d in sorted(dated.items())) + ".", ""]
@@ -438,7 +442,8 @@ def main(argv=None):
     sizes = {c: [2] if args.quick else sizes.get(c, parse(args.batch_sizes if c.startswith("adaptive:") else args.explicit_batch_sizes))
              for c in args.controllers.split(",")}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick}
+            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick,
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = {"meta": meta, "section_meta": {}}

@@ -56,5 +56,6 @@ from .batch import batch_metrics
 from .sweep import run_sweep
 from .tune import GainSpec, Objective, OptimizerConfig, loss_and_grad, make_objective, make_problem, run_tuning
 from .config import ConfigError, load_robot, load_run, load_sweep, load_tune
+from .xla_flags import enable_cpu_loop_kernels
 
 __version__ = "0.1.0"

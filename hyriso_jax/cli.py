@@ -14,11 +14,15 @@ from pathlib import Path
 
 
 def _setup_jax(cache: bool = True):
-    """float64, and JAX's persistent compilation cache (``HYRISO_CACHE_DIR``, default
+    """float64, XLA:CPU loop kernels (``xla_flags.enable_cpu_loop_kernels``: one trajectory is
+    10–30× faster), and JAX's persistent compilation cache (``HYRISO_CACHE_DIR``, default
     ``~/.cache/hyriso_jax``; ``HYRISO_CACHE_DIR=off`` disables it)."""
     import jax
 
+    from .xla_flags import enable_cpu_loop_kernels
+
     jax.config.update("jax_enable_x64", True)
+    enable_cpu_loop_kernels()
     where = os.environ.get("HYRISO_CACHE_DIR", str(Path.home() / ".cache" / "hyriso_jax"))
     if cache and where.lower() not in ("off", "0", "none", ""):
         # diffrax validates the traced save grid with equinox run-time checks, which are host

@@ -1,6 +1,6 @@
 """Shared fixtures for the model-layer tests.
 
-float64 is switched on here (never in the library).  Compiled functions are shared: each
+float64 and XLA:CPU loop kernels are switched on here (never on importing the library).  Compiled functions are shared: each
 ``jax.jit`` object is created once and, because a robot's structure is static and its numbers are
 leaves, compiles once per robot *structure* however many parameter values are used.
 The plain-autodiff reference quantities (Hessian of T, Christoffel symbols of M, gradients of the
@@ -12,7 +12,10 @@ regressor and sympy tests).
 
 import jax
 
+from hyriso_jax.xla_flags import enable_cpu_loop_kernels
+
 jax.config.update("jax_enable_x64", True)
+enable_cpu_loop_kernels()  # as the CLI and the experiments do (before the first computation)
 
 import functools  # noqa: E402
 
