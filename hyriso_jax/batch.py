@@ -89,8 +89,12 @@ def check_seed(seed) -> None:
 # On a CPU a device runs wide batches as consecutive sub-batches of at most this width: the
 # vmapped closed loop's working set then stays in the caches.  B = 1024 of the adaptive circle
 # (24 s, Tsit5, one device, one process, 2026-12-15): 7.4–7.9 ms per sample in sub-batches of
-# 256, 8.5 in 512, 9.7–10.7 as one vmap.  Accelerators keep the whole slice in one vmap.
-_CPU_SUB_BATCH = 256
+# 256, 8.5 in 512, 9.7–10.7 as one vmap.  With loop kernels (2026-12-18, same batch, two A/B
+# runs in one process each, fastest of 2–3 calls): 6.4 ms in sub-batches of 128 against 8.2 in
+# 256, and 8.1 against 9.1; the per-sample results are the same to the last bit.  Below 128 the
+# closed loop switches to its stacked fusion barrier (``_unrolled.barrier``), and 64 was slower
+# (14.3 ms in the second run).  Accelerators keep the whole slice in one vmap.
+_CPU_SUB_BATCH = 128
 
 
 def _sub_batch(width: int) -> int | None:
