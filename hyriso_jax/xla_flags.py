@@ -33,8 +33,9 @@ LOOP_KERNEL_THRESHOLD = 1 << 30
 def with_cpu_loop_kernels(flags: str, threshold: int = LOOP_KERNEL_THRESHOLD) -> str:
     """``flags`` (an ``XLA_FLAGS`` string) with ``LOOP_KERNEL_OPTION=threshold`` among its backend
     extra options.  A value already there is the user's choice and is kept (``=0`` turns loop
-    kernels off); other extra options are kept, since XLA reads only the last
-    ``--xla_backend_extra_options``, whose value is a comma-separated ``key=value`` list."""
+    kernels off).  The entry joins the last ``--xla_backend_extra_options`` (a comma-separated
+    ``key=value`` list) if there is one, rather than adding a second such flag that could
+    replace the user's list."""
     if not isinstance(threshold, int) or isinstance(threshold, bool) or threshold < 0:
         raise ValueError(f"threshold: expected a whole number of bytes >= 0, got {threshold!r}")
     if LOOP_KERNEL_OPTION in flags:

@@ -18,7 +18,7 @@ ENTRY = f"{LOOP_KERNEL_OPTION}={LOOP_KERNEL_THRESHOLD}"
     [
         ("", f"--xla_backend_extra_options={ENTRY}"),
         ("--xla_force_host_platform_device_count=4", f"--xla_force_host_platform_device_count=4 --xla_backend_extra_options={ENTRY}"),
-        # XLA reads only the last --xla_backend_extra_options: the entry joins the user's list
+        # the entry joins the user's (last) --xla_backend_extra_options list
         ("--xla_backend_extra_options=a=1 --x=2", f"--xla_backend_extra_options=a=1,{ENTRY} --x=2"),
         ("--xla_backend_extra_options=a=1 --xla_backend_extra_options=b=2",
          f"--xla_backend_extra_options=a=1 --xla_backend_extra_options=b=2,{ENTRY}"),
