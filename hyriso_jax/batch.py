@@ -23,6 +23,7 @@ from .controllers import Controller
 from .metrics import run_metrics
 from .parameters import theta
 from .simulation import Scenario, SolverConfig, _solve, _trajectory
+from ._unrolled import _PER_LEAF_MIN_BATCH
 from .uncertainty import UncertaintyModel, sample_key
 
 
@@ -95,15 +96,20 @@ def check_seed(seed) -> None:
 # closed loop switches to its stacked fusion barrier (``_unrolled.barrier``), and 64 was slower
 # (14.3 ms in the second run).  Accelerators keep the whole slice in one vmap.
 _CPU_SUB_BATCH = 128
+# Nor are the parts narrower than the barrier's per-leaf width: a slice of 192 stays one vmap
+# rather than 2 × 96 on the stacked barrier.
+_SUB_BATCH_MIN = _PER_LEAF_MIN_BATCH
 
 
 def _sub_batch(width: int) -> int | None:
     """The sub-batch width for a per-device slice of ``width`` (None: one vmap): the slice in
-    equal parts of at most ``_CPU_SUB_BATCH`` on a CPU, if such parts exist."""
+    equal parts of at most ``_CPU_SUB_BATCH`` and at least ``_SUB_BATCH_MIN`` on a CPU, if such
+    parts exist."""
     if jax.default_backend() != "cpu" or width <= _CPU_SUB_BATCH:
         return None
     parts = -(-width // _CPU_SUB_BATCH)
-    return width // parts if width % parts == 0 else None
+    sub = width // parts
+    return sub if width % parts == 0 and sub >= _SUB_BATCH_MIN else None
 
 
 @eqx.filter_jit

@@ -267,7 +267,10 @@ def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
     from hyriso_jax.batch import _sub_batch
 
     monkeypatch.setattr(hyriso_jax.batch, "_CPU_SUB_BATCH", 4)
-    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9)] == [None, 4, None, 4, 3]
+    monkeypatch.setattr(hyriso_jax.batch, "_SUB_BATCH_MIN", 4)
+    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9, 6)] == [None, 4, None, 4, None, None]  # 9 → 3 × 3 is too narrow
+    monkeypatch.setattr(hyriso_jax.batch, "_SUB_BATCH_MIN", 3)
+    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9, 6)] == [None, 4, None, 4, 3, 3]
     sub = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(12),
                                          cfg.run.solver, n_devices=1)
     sub = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(sub).items()}
