@@ -636,9 +636,10 @@ def main(argv=None) -> int:
     a = parse_args(argv)
     a.argv = argv
     jax.config.update("jax_enable_x64", True)
-    from hyriso_jax.cli import _setup_jax
+    from hyriso_jax.cli import _program_cache, _setup_jax
 
     _setup_jax()  # float64 and the persistent compilation cache (HYRISO_CACHE_DIR; "off" disables it)
+    programs = _program_cache()  # traced sweep programs, kept in the same cache
 
     from hyriso_jax.paper import load_paper_runs
     from hyriso_jax.parameters import theta
@@ -663,7 +664,8 @@ def main(argv=None) -> int:
     for k, cfg in enumerate(cfgs):
         if not a.no_progress:
             print(f"[{k + 1}/{len(cfgs)}] {cfg.name}: {cfg.samples} plants, {float(cfg.run.scenario.t1):g} s", flush=True)
-        summary = run_sweep(cfg, out / "sweeps" / cfg.name, progress=not a.no_progress, report=False)
+        summary = run_sweep(cfg, out / "sweeps" / cfg.name, progress=not a.no_progress, report=False,
+                            programs=programs)
         compute += float(summary.get("wall_s", 0.0))
         T[cfg.name] = table_from_results(load_results(out / "sweeps" / cfg.name), list(cfg.controllers))
     res = analyse(T, a, runs)

@@ -53,6 +53,7 @@ from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
 from .metrics import run_metrics
 from .uncertainty import UncertaintyModel, make_uncertainty, sample_key
 from .batch import batch_metrics
+from .programs import ProgramCache
 from .sweep import run_sweep
 from .tune import GainSpec, Objective, OptimizerConfig, loss_and_grad, make_objective, make_problem, run_tuning
 from .config import ConfigError, load_robot, load_run, load_sweep, load_tune

@@ -22,6 +22,7 @@ from jaxtyping import Array, Int
 from .controllers import Controller
 from .metrics import run_metrics
 from .parameters import theta
+from .programs import ProgramCache
 from .simulation import Scenario, SolverConfig, _solve, _trajectory
 from ._unrolled import _PER_LEAF_MIN_BATCH
 from .uncertainty import UncertaintyModel, sample_key
@@ -130,6 +131,7 @@ def batch_metrics(
     indices: Int[Array, " B"] | np.ndarray,
     config: SolverConfig = SolverConfig(),
     n_devices: int | None = None,
+    programs: ProgramCache | None = None,
 ) -> dict:
     """Simulate samples ``indices`` of the sweep ``(model, seed)`` under every controller.
 
@@ -138,10 +140,12 @@ def batch_metrics(
     The batch is padded to a multiple of the device count and trimmed again, so a chunk of any
     size runs on any number of devices with identical per-sample results.  Changing numeric
     values (seed, indices, gains, nominal parameters) never retraces; changing B does.
+    With ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache`), the traced program is
+    kept on disk, so that a new process with the same structure skips tracing.
     """
     n_devices = n_devices or len(jax.devices())
     check_seed(seed)
     idx_p, B = pad_indices(indices, n_devices)
-    out = _batch_sharded(jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config,
-                         n_devices)
+    args = (jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config, n_devices)
+    out = _batch_sharded(*args) if programs is None else programs(_batch_sharded, *args)
     return jax.tree.map(lambda x: x[:B], out) if idx_p.shape[0] != B else out

@@ -13,18 +13,25 @@ import sys
 from pathlib import Path
 
 
-def _setup_jax(cache: bool = True):
+def _cache_dir() -> Path | None:
+    """``HYRISO_CACHE_DIR`` (default ``~/.cache/hyriso_jax``); None if it says ``off``."""
+    where = os.environ.get("HYRISO_CACHE_DIR", str(Path.home() / ".cache" / "hyriso_jax"))
+    return None if where.strip().lower() in ("off", "0", "none", "") else Path(where).expanduser()
+
+
+def _setup_jax(cache: bool = True) -> Path | None:
     """float64, XLA:CPU loop kernels (``xla_flags.enable_cpu_loop_kernels``: one trajectory is
-    10–30× faster), and JAX's persistent compilation cache (``HYRISO_CACHE_DIR``, default
-    ``~/.cache/hyriso_jax``; ``HYRISO_CACHE_DIR=off`` disables it)."""
+    10–30× faster), and JAX's persistent compilation cache in ``_cache_dir()``, which it returns
+    (None: no cache).  Sweeps keep their traced programs in its ``programs/`` folder
+    (:func:`_program_cache`)."""
     import jax
 
     from .xla_flags import enable_cpu_loop_kernels
 
     jax.config.update("jax_enable_x64", True)
     enable_cpu_loop_kernels()
-    where = os.environ.get("HYRISO_CACHE_DIR", str(Path.home() / ".cache" / "hyriso_jax"))
-    if cache and where.lower() not in ("off", "0", "none", ""):
+    where = _cache_dir() if cache else None
+    if where is not None:
         # diffrax validates the traced save grid with equinox run-time checks, which are host
         # callbacks unless EQX_ON_ERROR=nan, and a program with host callbacks is never written
         # to the persistent cache.  The checks cannot fail here (the grid is built increasing),
@@ -34,9 +41,19 @@ def _setup_jax(cache: bool = True):
 
             if getattr(_eqx_errors, "EQX_ON_ERROR", None) == "raise":
                 _eqx_errors.EQX_ON_ERROR = "nan"
-        jax.config.update("jax_compilation_cache_dir", where)
+        jax.config.update("jax_compilation_cache_dir", str(where))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return where
+
+
+def _program_cache():
+    """The sweeps' :class:`~hyriso_jax.programs.ProgramCache` (``HYRISO_CACHE_DIR/programs``; None
+    with the cache off): a new process re-running a sweep structure then skips tracing."""
+    from .programs import ProgramCache
+
+    where = _cache_dir()
+    return None if where is None else ProgramCache(where / "programs")
 
 
 def _cpu_devices_per_core() -> None:
@@ -109,7 +126,7 @@ def _cmd_sweep(args) -> int:
 
     cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed)
     try:
-        summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress)
+        summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress, programs=_program_cache())
     except SweepError as exc:
         print(f"hyriso: error: {exc}", file=sys.stderr)
         return 2

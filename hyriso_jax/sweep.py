@@ -20,6 +20,7 @@ import numpy as np
 from .batch import batch_metrics
 from .config import SweepConfig
 from .metrics import status_name
+from .programs import ProgramCache
 from .runner import atomic_write_bytes, atomic_write_text, to_jsonable
 
 STAT_METRICS = ("rms_error", "rms_error_after_4s", "max_error_after_4s", "final_error", "effort",
@@ -104,13 +105,18 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
 
 
 def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chunks: int | None = None,
-              report: bool = True) -> dict:
+              report: bool = True, programs: ProgramCache | str | Path | None = None) -> dict:
     """Run (or resume) a sweep into ``out``; returns the summary (also written to disk).
 
     ``max_chunks`` stops after that many newly computed chunks (for tests of resumption);
-    ``report=False`` skips ``report.md`` and its figures (summary.json is always written).
+    ``report=False`` skips ``report.md`` and its figures (summary.json is always written);
+    ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache` or its folder) keeps the traced
+    chunk program on disk, so that the next sweep of the same structure skips tracing
+    (``hyriso sweep`` uses ``HYRISO_CACHE_DIR/programs``).
     """
     out = Path(out)
+    if programs is not None and not isinstance(programs, ProgramCache):
+        programs = ProgramCache(programs)
     _prepare(out, cfg)
     plan = chunk_plan(cfg.samples, cfg.chunk)
     todo = [(s, e) for s, e in plan if not _chunk_path(out, s, e).exists()]
@@ -129,7 +135,8 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
             # pad the last chunk to B so that every chunk reuses one compiled program
             idx = np.arange(s, s + cfg.chunk)
             idx = np.minimum(idx, e - 1)
-            res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver)
+            res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver,
+                                programs=programs)
             flat = {k: v[: e - s] for k, v in _flatten(res).items()}
             import io
 

@@ -12,9 +12,12 @@ saved as ``dev4_error`` (so that the single-device half is still checked).
 
 ``sweep`` mode (the default single device)::
 
-    python tests/_multidevice_check.py sweep SWEEP_DIR SAMPLES CHUNK HORIZON N_SAVE
+    python tests/_multidevice_check.py sweep SWEEP_DIR SAMPLES CHUNK HORIZON N_SAVE PROGRAMS
 
-runs ``run_sweep`` with chunk CHUNK over SAMPLES samples into SWEEP_DIR (chunk-size test).
+runs ``run_sweep`` with chunk CHUNK over SAMPLES samples into SWEEP_DIR (chunk-size test), with
+its chunk program kept in the ProgramCache folder PROGRAMS: first one chunk, then the rest with
+a new cache object and tracing made to fail (set EQX_ON_ERROR=nan, so that the program can be
+exported).
 
 Both build the tests' small sweep: configs/sweeps/circle_pm20.toml, adaptive controller only,
 horizon HORIZON with N_SAVE save points.
@@ -76,8 +79,19 @@ def devices(out_npz, horizon, n_save):
     np.savez(out_npz, **arrays)
 
 
-def sweep(sweep_dir, samples, chunk, horizon, n_save):
-    hyriso_jax.sweep.run_sweep(make_cfg(samples, chunk, horizon, n_save), sweep_dir, progress=False)
+def sweep(sweep_dir, samples, chunk, horizon, n_save, programs):
+    """The sweep through a ProgramCache in ``programs``: one chunk, then the rest with a new cache
+    object (a later process would have one), under which tracing the batch raises."""
+    from hyriso_jax.programs import ProgramCache
+
+    cfg = make_cfg(samples, chunk, horizon, n_save)
+    hyriso_jax.sweep.run_sweep(cfg, sweep_dir, progress=False, max_chunks=1, programs=ProgramCache(programs))
+
+    def traced(*args, **kwargs):
+        raise AssertionError("the batch was traced again: the program cache did not supply it")
+
+    hyriso_jax.batch._one_sample = traced
+    hyriso_jax.sweep.run_sweep(cfg, sweep_dir, progress=False, programs=ProgramCache(programs))
 
 
 if __name__ == "__main__":
@@ -85,6 +99,6 @@ if __name__ == "__main__":
     if mode == "devices":
         devices(a[0], float(a[1]), int(a[2]))
     elif mode == "sweep":
-        sweep(a[0], int(a[1]), int(a[2]), float(a[3]), int(a[4]))
+        sweep(a[0], int(a[1]), int(a[2]), float(a[3]), int(a[4]), a[5])
     else:
         raise SystemExit(f"unknown mode {mode!r}")

@@ -78,11 +78,16 @@ def helpers(tmp_path_factory):
     flags = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
     info = {
         "devices": {"out": d / "devices.npz", "log": d / "devices.log"},
-        "sweep": {"dir": d / "sweep_chunk8", "log": d / "sweep.log"},
+        "sweep": {"dir": d / "sweep_chunk8", "log": d / "sweep.log", "programs": d / "programs"},
     }
     info["devices"]["proc"] = _start(["devices", info["devices"]["out"], HORIZON, N_SAVE], info["devices"]["log"],
                                      {"XLA_FLAGS": flags})
-    info["sweep"]["proc"] = _start(["sweep", info["sweep"]["dir"], N, B_SUB, HORIZON, N_SAVE], info["sweep"]["log"], {})
+    # the sweep as `hyriso sweep` runs it: equinox's checks in "nan" mode, the persistent
+    # compilation cache on, and the chunk program through a ProgramCache
+    cache_env = {"EQX_ON_ERROR": "nan", "JAX_COMPILATION_CACHE_DIR": str(d / "xla_cache"),
+                 "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+    info["sweep"]["proc"] = _start(["sweep", info["sweep"]["dir"], N, B_SUB, HORIZON, N_SAVE, info["sweep"]["programs"]],
+                                   info["sweep"]["log"], cache_env)
     yield info
     for h in info.values():  # only the processes started here
         if h["proc"].poll() is None:
@@ -230,8 +235,12 @@ def test_results_independent_of_device_count(sweep16, helpers):
 
 def test_results_independent_of_chunk_size(sweep16, helpers):
     """16 samples: a sweep with chunk 4 (here) vs chunk 8 (subprocess), and a batch of 8 on one
-    device (the 4-device subprocess, n_devices=1) vs chunks of 4."""
+    device (the 4-device subprocess, n_devices=1) vs chunks of 4.  The chunk-8 sweep runs as
+    ``hyriso sweep`` does, through a ProgramCache: it stops after one chunk and resumes with a
+    new cache object, which must run the exported program from its file without tracing (the
+    helper makes tracing raise)."""
     wait_helper(helpers["sweep"])
+    assert len(list(helpers["sweep"]["programs"].glob("*.jaxexport"))) == 1
     r4 = sweep16["r"]
     d8 = helpers["sweep"]["dir"]
     r8 = hyriso_jax.sweep.load_results(d8)

@@ -1,0 +1,143 @@
+"""The on-disk cache of traced programs (``hyriso_jax.programs``), on small functions.
+
+A batch of the closed loop through the cache is checked against the jit path in test_batch.py.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import textwrap  # noqa: E402
+import warnings  # noqa: E402
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from hyriso_jax.programs import ProgramCache, program_key  # noqa: E402
+
+TRACES = []  # labels of the traces of `affine` (a Python side effect runs only while tracing)
+
+
+class Affine(eqx.Module):
+    a: jax.Array
+    label: str = eqx.field(static=True)
+
+
+@eqx.filter_jit
+def affine(m: Affine, x, k: int):
+    TRACES.append(m.label)
+    return {"y": m.a * x + k, "n": jnp.asarray(len(m.label))}
+
+
+def files(d):
+    return sorted(p.name for p in d.glob("*.jaxexport"))
+
+
+def test_a_new_cache_object_runs_the_stored_program_without_tracing(tmp_path):
+    m, x = Affine(jnp.asarray([1.0, 2.0, 3.0]), "p"), jnp.asarray([0.5, -1.0, 2.0])
+    out = ProgramCache(tmp_path)(affine, m, x, 2)
+    np.testing.assert_array_equal(out["y"], np.array([2.5, 0.0, 8.0]))
+    assert int(out["n"]) == 1 and len(files(tmp_path)) == 1
+    # a new object on the same folder stands for a new process: new numbers, the same program
+    TRACES.clear()
+    cache = ProgramCache(tmp_path)
+    out = cache(affine, Affine(jnp.asarray([-1.0, 0.0, 4.0]), "p"), jnp.asarray([2.0, 3.0, 0.25]), 2)
+    np.testing.assert_array_equal(out["y"], np.array([0.0, 2.0, 3.0]))
+    assert TRACES == [] and len(files(tmp_path)) == 1
+    # anything the trace depends on makes a new program: a static int, a static field, a shape, a dtype
+    cache(affine, m, x, 3)
+    cache(affine, Affine(m.a, "q"), x, 2)
+    cache(affine, Affine(jnp.ones(4), "p"), jnp.ones(4), 2)
+    out = cache(affine, Affine(m.a.astype(jnp.float32), "p"), x.astype(jnp.float32), 2)
+    assert out["y"].dtype == jnp.float32
+    assert len(files(tmp_path)) == 5 and TRACES == ["p", "q", "p", "p"]
+
+
+def test_inputs_without_a_faithful_repr_are_not_cached(tmp_path):
+    apply = eqx.filter_jit(lambda f, x: f(x))
+    args = (lambda v: v + 1.0, jnp.arange(3.0))
+    assert program_key(apply, args) is None
+    np.testing.assert_array_equal(ProgramCache(tmp_path)(apply, *args), [1.0, 2.0, 3.0])
+    assert files(tmp_path) == []
+
+
+def test_the_key_follows_the_source_of_the_function():
+    """Defined in this file: its hash is in the key; without any source, no key."""
+    ns = {}
+    exec("import equinox as eqx\n@eqx.filter_jit\ndef g(x):\n    return x + 1\n", ns)  # no source to find
+    assert program_key(ns["g"], (jnp.ones(2),)) is None
+    key = program_key(affine, (Affine(jnp.ones(2), "p"), jnp.ones(2), 1))
+    assert key is not None and key == program_key(affine, (Affine(jnp.zeros(2), "p"), jnp.zeros(2), 1))
+
+
+def test_an_unreadable_entry_is_traced_again_and_replaced(tmp_path):
+    m, x = Affine(jnp.asarray([1.0, 2.0]), "p"), jnp.asarray([3.0, 4.0])
+    path = ProgramCache(tmp_path).path(affine, (m, x, 1))
+    path.write_bytes(b"not a program")
+    with pytest.warns(RuntimeWarning, match="cannot read .*tracing the program again"):
+        out = ProgramCache(tmp_path)(affine, m, x, 1)
+    np.testing.assert_array_equal(out["y"], [4.0, 9.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(ProgramCache(tmp_path)(affine, m, x, 1)["y"], [4.0, 9.0])
+    assert files(tmp_path) == [path.name]
+
+
+@eqx.filter_jit
+def with_host_callback(x):
+    return jax.pure_callback(lambda v: np.asarray(v) * 2.0, jax.ShapeDtypeStruct(x.shape, x.dtype), x)
+
+
+def test_a_program_that_cannot_be_exported_runs_traced_with_a_warning(tmp_path):
+    with pytest.warns(RuntimeWarning, match="cannot export .*with_host_callback.*runs traced"):
+        out = ProgramCache(tmp_path)(with_host_callback, jnp.arange(3.0))
+    np.testing.assert_array_equal(out, [0.0, 2.0, 4.0])
+    assert files(tmp_path) == []
+
+
+CHILD = textwrap.dedent("""
+    import sys, jax, jax.numpy as jnp, numpy as np, equinox as eqx
+    from jax.sharding import PartitionSpec as P
+    from hyriso_jax.programs import ProgramCache
+    assert len(jax.devices()) == 4, jax.devices()
+    mesh = jax.make_mesh((4,), ("d",), axis_types=(jax.sharding.AxisType.Auto,))
+
+    @eqx.filter_jit
+    def f(x, w):
+        return jax.shard_map(lambda xi, wi: jnp.sin(xi) * wi, mesh=mesh, in_specs=(P("d"), P()), out_specs=P("d"))(x, w)
+
+    x, w = jnp.linspace(0.0, 1.0, 8), jnp.asarray(3.0)
+    cache = ProgramCache(sys.argv[1])
+    stored = cache.path(f, (x, w)).exists()
+    out = cache(f, x, w)
+    np.testing.assert_array_equal(np.asarray(out), np.asarray(f(x, w)))
+    print(stored, len(out.sharding.device_set))
+""")
+
+
+def test_a_program_sharded_over_four_devices(tmp_path):
+    """Exported in one process and run from the file in the next, on 4 forced CPU devices."""
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"),
+               JAX_PLATFORMS="cpu")
+    child = tmp_path / "child.py"  # a file: the key holds a hash of the file defining the function
+    child.write_text(CHILD)
+    runs = [subprocess.run([sys.executable, str(child), str(tmp_path)], env=env, capture_output=True, text=True)
+            for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr[-3000:]
+    assert [r.stdout.split()[-2:] for r in runs] == [["False", "4"], ["True", "4"]]  # exported, then read
+    assert len(files(tmp_path)) == 1
+
+
+def test_the_cli_keeps_programs_in_its_cache_folder(monkeypatch, tmp_path):
+    from hyriso_jax import cli
+
+    monkeypatch.setenv("HYRISO_CACHE_DIR", "off")
+    assert cli._program_cache() is None
+    monkeypatch.setenv("HYRISO_CACHE_DIR", str(tmp_path))
+    assert cli._program_cache().directory == tmp_path / "programs"
