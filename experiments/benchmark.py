@@ -246,36 +246,41 @@ def hj_simulate(rc):
 
 
 def bench_compile_cache(horizon: float) -> dict:
-    """Cold compile, then warm from the persistent cache in a new process: a single run
-    (``hyriso run``'s path) and the first chunk of a sweep (B = 16, ``batch_metrics``)."""
+    """Cold compile, then warm from the caches in a new process, set up as the CLI sets itself up
+    (``cli._setup_jax``: the persistent compilation cache in ``HYRISO_CACHE_DIR``): a single run
+    (``hyriso run``'s path) and the first chunk of a sweep (B = 16, ``batch_metrics``), either
+    through the program cache as ``hyriso sweep`` runs it (``cli._program_cache``: the traced
+    program read from disk) or traced anew."""
     import tempfile
 
     cache = tempfile.mkdtemp(prefix="hyriso_cache_")
     code = (
-        "import time; t0 = time.perf_counter(); import sys, jax; jax.config.update('jax_enable_x64', True);"
-        f"jax.config.update('jax_compilation_cache_dir', {cache!r});"
-        "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0.0);"
-        "jax.config.update('jax_persistent_cache_min_entry_size_bytes', 0);"
-        "import equinox._errors as E; E.EQX_ON_ERROR = 'nan';"  # as the CLI does (cacheable programs)
-        "import numpy as np; from hyriso_jax import config as C; from hyriso_jax.runner import with_horizon, execute;"
+        "import time; t0 = time.perf_counter(); import sys; from hyriso_jax.cli import _program_cache, _setup_jax; _setup_jax();"
+        "import jax, numpy as np; from hyriso_jax import config as C; from hyriso_jax.runner import with_horizon, execute;"
         "from hyriso_jax.batch import batch_metrics; from hyriso_jax.uncertainty import make_uncertainty;"
         f"rc = with_horizon(C.load_run({str(ROOT / 'configs/paper/circle_adaptive.toml')!r}), {horizon}, 11);"
-        "t_imp = time.perf_counter() - t0;"
-        "r = execute(rc); t_run = time.perf_counter() - t0;"
-        "m = make_uncertainty(rc.scenario.plant, default={'dist': 'uniform_rel', 'rel': 0.2});"
+        "m = make_uncertainty(rc.scenario.plant, default={'dist': 'uniform_rel', 'rel': 0.2}); mode = sys.argv[1];"
         "t1 = time.perf_counter();"
-        "jax.block_until_ready(batch_metrics(rc.scenario, {'adaptive': rc.scenario.controller}, m, 0, np.arange(16), rc.solver));"
-        "print(t_imp, t_run, time.perf_counter() - t1)"
+        "r = execute(rc) if mode == 'run' else jax.block_until_ready(batch_metrics(rc.scenario, {'adaptive': rc.scenario.controller},"
+        " m, 0, np.arange(16), rc.solver, programs=_program_cache() if mode == 'sweep' else None));"
+        "t2 = time.perf_counter(); print(t1 - t0, t2 - t1, t2 - t0)"
     )
+    env = dict(os.environ, HYRISO_CACHE_DIR=cache)
+    env.pop("EQX_ON_ERROR", None)
+    what = {"run": "one run (hyriso run)", "sweep": "sweep chunk, B = 16, program cache (hyriso sweep)",
+            "sweep_traced": "sweep chunk, B = 16, traced"}
     rows = []
     for label in ("cold", "warm"):
-        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        imp, run, sweep = (float(x) for x in res.stdout.strip().splitlines()[-1].split())
-        rows.append({"cache": label, "import_and_load_s": imp, "first_run_result_s": run, "first_sweep_chunk_s": sweep})
-        print(f"  {label}: imports {imp:.1f}s, first run result {run:.1f}s after start, first sweep chunk (B=16) {sweep:.1f}s",
-              flush=True)
+        for mode, name in what.items():
+            res = subprocess.run([sys.executable, "-c", code, mode], capture_output=True, text=True, check=True, env=env)
+            imp, call, total = (float(x) for x in res.stdout.strip().splitlines()[-1].split())
+            rows.append({"cache": label, "mode": mode, "what": name, "import_and_load_s": imp, "first_result_from_call_s": call,
+                         "first_result_from_start_s": total})
+            print(f"  {label} {mode}: imports {imp:.1f}s, first result {call:.1f}s after the call, {total:.1f}s after start",
+                  flush=True)
     return {"rows": rows, "horizon_s": horizon,
-            "note": "times from process start (run) and from the call (sweep chunk); the sweep chunk is a second program"}
+            "note": "each row a new process; the cold rows fill the caches in this order, so each traced sweep chunk "
+                    "is a program of its own (the program cache's compiled program differs from the traced one)"}
 
 
 def bench_solvers(quick: bool, horizon: float) -> list[dict]:
@@ -402,9 +407,12 @@ def write_markdown(path: Path, res: dict) -> None:
         L.append("")
     if "compile_cache" in res:
         c = res["compile_cache"]
-        L += ["## Compilation cache (new process each row)", "", f"Adaptive circle, {c['horizon_s']:g} s. {c['note']}.", "",
-              "| cache | imports + config [s] | first run result [s] | first sweep chunk (B = 16) [s] |", "|---|---|---|---|"]
-        L += [f"| {r['cache']} | {r['import_and_load_s']:.1f} | {r['first_run_result_s']:.1f} | {r['first_sweep_chunk_s']:.1f} |" for r in c["rows"]]
+        L += ["## Compilation and program caches (new process each row)", "", f"Adaptive circle, {c['horizon_s']:g} s; {c['note']}.", "",
+              "| caches | what | imports + config [s] | first result after the call [s] | after process start [s] |",
+              "|---|---|---|---|---|"]
+        L += [f"| {r['cache']} | {r.get('what', r.get('mode', ''))} | {r['import_and_load_s']:.1f} | "
+              f"{r.get('first_result_from_call_s', float('nan')):.1f} | {r.get('first_result_from_start_s', float('nan')):.1f} |"
+              for r in c["rows"]]
         L.append("")
     path.write_text("\n".join(L))
 
