@@ -141,7 +141,8 @@ def batch_metrics(
     size runs on any number of devices with identical per-sample results.  Changing numeric
     values (seed, indices, gains, nominal parameters) never retraces; changing B does.
     With ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache`), the traced program is
-    kept on disk, so that a new process with the same structure skips tracing.
+    kept on disk, so that a new process with the same structure skips tracing; it needs
+    ``EQX_ON_ERROR=nan`` (see :mod:`hyriso_jax.programs`), else it runs traced with a warning.
     """
     n_devices = n_devices or len(jax.devices())
     check_seed(seed)

@@ -2,34 +2,43 @@
 
 JAX's persistent compilation cache keeps compiled executables, but a new process still traces
 and lowers the Python code to find its entry: for a sweep chunk of the paper's closed loop that
-was 4–5 s of the 5.4 s before the first chunk computed (adaptive circle, B = 16, 2026-12-18).
+was 4–6 s of the 8 s before the first chunk computed (adaptive circle, B = 16, 2026-12-18).
 A :class:`ProgramCache` keeps the lowered program itself (``jax.export``: its StableHLO and the
 pytree structures of its inputs and outputs), so the next process reads it in milliseconds and
 goes straight to compiling, which the persistent compilation cache then answers.
 
-A program is stored under a key of everything its trace depends on: the function's module and
-name; the pytree structure of the inputs and the ``repr`` of every non-array input (static
-fields, solver settings, device count); the shape and dtype of every array input; the versions
-of jax, jaxlib, diffrax, equinox, lineax and optimistix; a hash of this package's source; the
-equinox error mode; the backend and device count; and, for a function defined outside this
-package, a hash of the file that defines it.  Changing numbers (parameters, gains, the seed)
-therefore reuses a program, and changing code or structure makes a new one, as long as the
-function depends only on its arguments and on code in those files (not on closed-over values or
-other modules of yours: give such a function its inputs as arguments).  A call whose
-non-array inputs have no faithful ``repr`` (one naming a memory address, as functions have) is
-not cached and runs traced, as does a function whose source cannot be found (one defined in
-``python -c``); so is a program that cannot be exported (host callbacks, e.g.
-equinox's run-time checks in their default ``EQX_ON_ERROR=raise`` mode), with a warning.  An
-unreadable entry is traced again and replaced.  Entries are written atomically; each is a few
-hundred kB, and nothing removes old ones: delete the folder to reclaim the space.
+A program is stored under a key of what its trace depends on:
+
+- the function: its module and name, and a hash of the file that defines it;
+- the inputs: their pytree structure, the ``repr`` of every non-array input (static fields,
+  solver settings, device count), the shape and dtype of every array, and a hash of the file
+  that defines every class among them that comes from outside this package and its
+  dependencies (your own reference, controller or subtask class, say);
+- the environment: the versions of Python, NumPy, jax, jaxlib, diffrax, equinox, lineax and
+  optimistix; a hash of this package's source as imported; every ``jax.config`` value
+  (``jax_enable_x64``, the PRNG implementation, the matmul precision, …); the equinox error
+  mode; the backend and device count.
+
+Changing numbers (parameters, gains, the seed) therefore reuses a program, and changing code,
+settings or structure makes a new one.  Calls the key cannot describe are not cached and run
+traced: a function that is a closure or a bound method (give it its state as arguments), one
+whose source cannot be found (defined in ``python -c``), and inputs whose ``repr`` is not
+faithful (it names a memory address, as functions' do, or abbreviates an array, as a static
+array field's does).  A program that cannot be exported runs traced with a warning: equinox's
+run-time checks are host callbacks unless ``EQX_ON_ERROR=nan`` is in the environment when
+equinox is imported (the CLI sets the same mode itself).  An unreadable entry is traced again
+and replaced; an entry that cannot be written only costs a warning.  Entries are written
+atomically, a few hundred kB each, and never removed: delete the folder to reclaim the space.
 """
 
 from __future__ import annotations
 
-import functools
+import dataclasses
 import hashlib
 import inspect
 import os
+import platform
+import re
 import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -41,85 +50,121 @@ import numpy as np
 
 from .runner import atomic_write_bytes
 
-_FORMAT = 1  # bump when the key or the file layout changes
+_FORMAT = 2  # bump when the key or the file layout changes
 _SUFFIX = ".jaxexport"
+_PACKAGE = Path(__file__).resolve().parent
+# code whose version (or, for this package, source) is in the key already
+_KNOWN_ROOTS = frozenset({"builtins", "collections", "dataclasses", "enum", "functools", "typing", "numpy", "jax",
+                          "jaxlib", "equinox", "diffrax", "lineax", "optimistix", "jaxtyping", "hyriso_jax"})
+# reprs that do not pin the values down: equinox's short form of an array (shape and dtype),
+# NumPy's (8 digits, and "..." for long arrays)
+_ABBREVIATED = re.compile(r"\b(?:bool|[fiuc]\d+)\[[\d,]*\]|\.\.\.|\barray\(")
 
 
-@functools.cache
-def _environment() -> str:
-    """The versions and source the traced programs depend on (fixed for a process)."""
-    parts = []
-    for dist in ("jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix"):
+def _package_source() -> str:
+    src = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        src.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + path.read_bytes())
+    return src.hexdigest()
+
+
+def _versions() -> str:
+    parts = [f"python={platform.python_version()}"]
+    for dist in ("numpy", "jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix"):
         try:
             parts.append(f"{dist}={version(dist)}")
         except PackageNotFoundError:
             parts.append(f"{dist}=?")
-    src = hashlib.sha256()
-    root = Path(__file__).parent
-    for path in sorted(root.rglob("*.py")):
-        src.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    parts.append(f"hyriso_jax={src.hexdigest()}")
     return "\n".join(parts)
 
 
-def _error_mode() -> str:
-    import equinox._errors as eqx_errors  # where the CLI sets it; equinox reads the env var at import
+# Read once, when the package is imported: the source that runs, even if the files change later.
+_ENVIRONMENT = f"{_versions()}\nhyriso_jax={_package_source()}"
+_FILE_HASHES: dict[str, str] = {}  # a file's hash at its first use in this process (its code is loaded by then)
 
-    return str(getattr(eqx_errors, "EQX_ON_ERROR", os.environ.get("EQX_ON_ERROR", "raise")))
+
+def _file_hash(path: str) -> str:
+    if path not in _FILE_HASHES:
+        _FILE_HASHES[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return _FILE_HASHES[path]
 
 
-def _defining_source(fn) -> str | None:
-    """A hash of the source file that defines ``fn`` (or of its source text, e.g. in a notebook),
-    so that editing it makes new programs; "-" inside this package (its source is in
-    ``_environment``); None if the source cannot be found."""
-    fn = getattr(fn, "__wrapped__", fn)
+def _source_of(obj) -> str | None:
+    """"-" for code in this package or its dependencies, else a hash of the file defining ``obj``
+    (or of its source text, as in a notebook); None if neither can be found."""
+    module = getattr(obj, "__module__", None) or ""
+    if module.split(".")[0] in _KNOWN_ROOTS:
+        return "-"
     try:
-        path = Path(inspect.getsourcefile(fn) or "")
-        if path.is_file():
-            if Path(__file__).parent in path.resolve().parents:
-                return "-"
-            return hashlib.sha256(path.read_bytes()).hexdigest()
-        return hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()
+        path = inspect.getsourcefile(obj)
+        if path and Path(path).is_file():
+            return _file_hash(path)
+        return hashlib.sha256(inspect.getsource(obj).encode()).hexdigest()
     except (TypeError, OSError):
         return None
 
 
+def _error_mode() -> str:
+    import equinox._errors as eqx_errors  # read at trace time (equinox takes the env var at import)
+
+    return str(getattr(eqx_errors, "EQX_ON_ERROR", os.environ.get("EQX_ON_ERROR", "raise")))
+
+
+def _unwrapped(fn):
+    return getattr(fn, "__wrapped__", fn)
+
+
 def _name(fn) -> str:
-    fn = getattr(fn, "__wrapped__", fn)
+    fn = _unwrapped(fn)
     return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', type(fn).__qualname__)}"
 
 
 def program_key(fn: Callable, args: tuple) -> str | None:
-    """The cache key of ``fn(*args)`` (a hex string), or None if a non-array input has no
-    faithful ``repr`` or the source of ``fn`` cannot be found."""
-    source = _defining_source(fn)
-    if source is None:
+    """The cache key of ``fn(*args)`` (a hex string), or None if the call cannot be keyed (see
+    the module docstring: closures, bound methods, missing source, unfaithful reprs)."""
+    inner = _unwrapped(fn)
+    if not inspect.isfunction(inner) or inner.__closure__ or hasattr(fn, "__self__"):
+        return None
+    types, static_arrays = set(), []
+
+    def visit(x):  # every node and leaf of the inputs
+        types.add(type(x))
+        if isinstance(x, eqx.Module):  # arrays in static fields are keyed by an abbreviating repr
+            static_arrays.extend(getattr(x, f.name) for f in dataclasses.fields(x) if f.metadata.get("static")
+                                 and any(eqx.is_array(v) for v in jax.tree.leaves(getattr(x, f.name))))
+        return False
+
+    jax.tree.flatten(args, is_leaf=visit)
+    sources = sorted({f"{t.__module__}.{t.__qualname__}:{_source_of(t)}" for t in types})
+    fn_source = _source_of(inner)
+    if static_arrays or fn_source is None or any(s.endswith(":None") for s in sources):
         return None
     dynamic, static = eqx.partition(args, eqx.is_array)
     leaves, treedef = jax.tree.flatten(dynamic)
     static_leaves, static_tree = jax.tree.flatten(static)
+    structure = "\n".join([str(treedef), str(static_tree),
+                           *(f"{type(x).__module__}.{type(x).__qualname__}={x!r}" for x in static_leaves)])
+    if " at 0x" in structure or _ABBREVIATED.search(structure):
+        return None
     parts = [
         f"format={_FORMAT}",
         _name(fn),
-        source,
-        str(treedef),
-        str(static_tree),
-        *(f"{type(x).__module__}.{type(x).__qualname__}={x!r}" for x in static_leaves),
+        fn_source,
+        structure,
+        *sources,
         *(str(jax.typeof(x)) for x in leaves),
-        _environment(),
+        _ENVIRONMENT,
+        *(f"{k}={v!r}" for k, v in sorted(jax.config.values.items())),
         f"EQX_ON_ERROR={_error_mode()}",
-        f"x64={jax.config.jax_enable_x64}",
         f"backend={jax.default_backend()}:{jax.device_count()}",
     ]
-    text = "\n".join(parts)
-    if " at 0x" in text:
-        return None
-    return hashlib.sha256(text.encode()).hexdigest()[:40]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
 
 
 class ProgramCache:
     """Call jit-compiled functions through programs exported to ``directory`` (see the module
-    docstring).  ``cache(fn, *args)`` returns what ``fn(*args)`` returns, to the last bit.
+    docstring): ``cache(fn, *args)`` returns what ``fn(*args)`` returns (the same compiled
+    program; bit-identical in the tests).
 
     The object remembers the programs it has loaded, so keep one for the length of a job.
     """
@@ -151,8 +196,7 @@ class ProgramCache:
             try:
                 return _runner(export.deserialize(bytearray(path.read_bytes())))
             except Exception as exc:  # truncated, or written by an incompatible jax
-                warnings.warn(f"program cache: cannot read {path} ({type(exc).__name__}: {exc}); tracing the program "
-                              "again", RuntimeWarning, stacklevel=3)
+                _warn(f"cannot read {path} ({type(exc).__name__}: {exc}); tracing the program again")
         dynamic, static = eqx.partition(args, eqx.is_array)
         leaves, treedef = jax.tree.flatten(dynamic)
 
@@ -161,24 +205,39 @@ class ProgramCache:
 
         try:
             exported = export.export(jax.jit(flat))(*leaves)
-            data = exported.serialize()
-        except Exception as exc:
-            hint = " (equinox's run-time checks are host callbacks unless EQX_ON_ERROR=nan)" if "callback" in str(exc) else ""
-            warnings.warn(f"program cache: cannot export {_name(fn)} ({type(exc).__name__}: {exc}){hint}; it runs "
-                          "traced, without the cache", RuntimeWarning, stacklevel=3)
-            return flat
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(path, bytes(data))
+        except (ValueError, NotImplementedError) as exc:
+            if not any(w in str(exc).lower() for w in ("custom call", "callback", "serializ")):
+                raise  # the function's own error
+            return _unexportable(fn, exc, flat)
+        try:
+            data = bytes(exported.serialize())
+        except Exception as exc:  # e.g. host callbacks
+            return _unexportable(fn, exc, flat)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(path, data)
+            path.chmod(0o644)  # a cache others may read (the temporary file was private)
+        except OSError as exc:
+            _warn(f"cannot write {path} ({type(exc).__name__}: {exc}); the program is not kept")
         return _runner(exported)
 
 
+def _warn(message: str) -> None:
+    warnings.warn(f"program cache: {message}", RuntimeWarning, stacklevel=4)
+
+
+def _unexportable(fn, exc, flat) -> Callable:
+    hint = (" (equinox's run-time checks are host callbacks unless EQX_ON_ERROR=nan is set before equinox is "
+            "imported)") if "callback" in str(exc) else ""
+    _warn(f"cannot export {_name(fn)} ({type(exc).__name__}: {exc}){hint}; it runs traced, without the cache")
+    return flat
+
+
 def _runner(exported) -> Callable:
-    """``exported.call``, jit-compiled; on as many devices as it was exported for."""
+    """``exported.call``, jit-compiled; on as many devices as it was exported for (the key holds
+    the device count, so an entry read from the cache always has enough)."""
     if exported.nr_devices == 1:
         return jax.jit(exported.call)
-    if jax.device_count() < exported.nr_devices:  # the key holds the device count: not reached from the cache
-        raise ValueError(f"program cache: the program needs {exported.nr_devices} devices, this process has "
-                         f"{jax.device_count()}")
     # inputs replicated over the devices (the exported program shards them itself, by shard_map)
     mesh = jax.sharding.Mesh(np.array(jax.devices()[: exported.nr_devices]), ("devices",))
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())

@@ -90,6 +90,7 @@ def sweep(sweep_dir, samples, chunk, horizon, n_save, programs):
     def traced(*args, **kwargs):
         raise AssertionError("the batch was traced again: the program cache did not supply it")
 
+    jax.clear_caches()  # so that only the file can supply the program without tracing
     hyriso_jax.batch._one_sample = traced
     hyriso_jax.sweep.run_sweep(cfg, sweep_dir, progress=False, programs=ProgramCache(programs))
 

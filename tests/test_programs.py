@@ -44,6 +44,8 @@ def test_a_new_cache_object_runs_the_stored_program_without_tracing(tmp_path):
     np.testing.assert_array_equal(out["y"], np.array([2.5, 0.0, 8.0]))
     assert int(out["n"]) == 1 and len(files(tmp_path)) == 1
     # a new object on the same folder stands for a new process: new numbers, the same program
+    # (JAX's in-memory caches cleared, so that a program not read from the file would be traced)
+    jax.clear_caches()
     TRACES.clear()
     cache = ProgramCache(tmp_path)
     out = cache(affine, Affine(jnp.asarray([-1.0, 0.0, 4.0]), "p"), jnp.asarray([2.0, 3.0, 0.25]), 2)
@@ -64,6 +66,71 @@ def test_inputs_without_a_faithful_repr_are_not_cached(tmp_path):
     assert program_key(apply, args) is None
     np.testing.assert_array_equal(ProgramCache(tmp_path)(apply, *args), [1.0, 2.0, 3.0])
     assert files(tmp_path) == []
+
+
+class Scaled(eqx.Module):
+    a: jax.Array
+
+    def f(self, x):
+        return self.a * x
+
+
+class StaticArray(eqx.Module):
+    w: np.ndarray = eqx.field(static=True)
+
+
+@pytest.mark.filterwarnings("ignore:A JAX array is being set as static")
+def test_calls_the_key_cannot_describe_are_not_cached():
+    """Closures, bound methods and static array fields (whose repr abbreviates the values)."""
+    k = 2.0
+    closure = eqx.filter_jit(lambda x: x + k)
+    assert program_key(closure, (jnp.ones(2),)) is None
+    assert program_key(eqx.filter_jit(Scaled(jnp.ones(2)).f), (jnp.ones(2),)) is None
+    ident = eqx.filter_jit(lambda m, x: x)
+    assert program_key(ident, (StaticArray(np.array([1.0, 2.0])), jnp.ones(2))) is None
+    assert program_key(ident, ((1.0, "a"), jnp.ones(2))) is not None
+
+
+def test_the_key_holds_jax_settings_and_the_package_source():
+    import hashlib
+    from pathlib import Path
+
+    import hyriso_jax.programs as programs
+
+    args = (Affine(jnp.ones(2), "p"), jnp.ones(2), 1)
+    key = program_key(affine, args)
+    before = jax.config.jax_default_matmul_precision
+    try:
+        jax.config.update("jax_default_matmul_precision", "highest")
+        assert program_key(affine, args) != key
+    finally:
+        jax.config.update("jax_default_matmul_precision", before)
+    assert program_key(affine, args) == key
+    root = Path(programs.__file__).resolve().parent
+    src = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        src.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    assert f"hyriso_jax={src.hexdigest()}" in programs._ENVIRONMENT
+
+
+def test_an_entry_that_cannot_be_written_costs_a_warning(tmp_path):
+    (tmp_path / "file").write_text("")
+    m, x = Affine(jnp.asarray([1.0, 2.0]), "p"), jnp.asarray([3.0, 4.0])
+    with pytest.warns(RuntimeWarning, match="cannot write .*not kept"):
+        out = ProgramCache(tmp_path / "file" / "programs")(affine, m, x, 0)
+    np.testing.assert_array_equal(out["y"], [3.0, 8.0])
+
+
+@eqx.filter_jit
+def raises_while_tracing(x):
+    raise ValueError("the function's own error")
+
+
+def test_the_functions_own_errors_propagate(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match="the function's own error"):
+            ProgramCache(tmp_path)(raises_while_tracing, jnp.ones(2))
 
 
 def test_the_key_follows_the_source_of_the_function():
@@ -98,6 +165,47 @@ def test_a_program_that_cannot_be_exported_runs_traced_with_a_warning(tmp_path):
         out = ProgramCache(tmp_path)(with_host_callback, jnp.arange(3.0))
     np.testing.assert_array_equal(out, [0.0, 2.0, 4.0])
     assert files(tmp_path) == []
+
+
+USER_MODULE = textwrap.dedent("""
+    import equinox as eqx, jax
+
+    class Gain(eqx.Module):
+        k: jax.Array
+
+        def __call__(self, x):
+            return self.k * x * FACTOR
+""")
+
+USER_SCRIPT = textwrap.dedent("""
+    import sys, jax, jax.numpy as jnp, equinox as eqx
+    sys.path.insert(0, sys.argv[1])
+    from usermod import Gain
+    from hyriso_jax.programs import ProgramCache
+
+    @eqx.filter_jit
+    def apply(g, x):
+        return g(x)
+
+    cache = ProgramCache(sys.argv[1])
+    args = (Gain(jnp.asarray(2.0)), jnp.asarray([1.0, 3.0]))
+    print(cache.path(apply, args).exists(), [float(v) for v in cache(apply, *args)])
+""")
+
+
+def test_editing_a_users_class_makes_a_new_program(tmp_path):
+    """A class from outside the package among the inputs: its file is in the key, so an edited
+    class is traced anew in the next process (three processes: store, edit, read back)."""
+    (tmp_path / "script.py").write_text(USER_SCRIPT)
+    outs = []
+    for factor in (1.0, 100.0, 100.0):
+        (tmp_path / "usermod.py").write_text(USER_MODULE.replace("FACTOR", repr(factor)))
+        r = subprocess.run([sys.executable, str(tmp_path / "script.py"), str(tmp_path)], capture_output=True, text=True,
+                           env=dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1"))
+        assert r.returncode == 0, r.stderr[-3000:]
+        outs.append(r.stdout.strip().splitlines()[-1])
+    assert outs == ["False [2.0, 6.0]", "False [200.0, 600.0]", "True [200.0, 600.0]"]
+    assert len(files(tmp_path)) == 2
 
 
 CHILD = textwrap.dedent("""
