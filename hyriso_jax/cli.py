@@ -19,11 +19,10 @@ def _cache_dir() -> Path | None:
     return None if where.strip().lower() in ("off", "0", "none", "") else Path(where).expanduser()
 
 
-def _setup_jax(cache: bool = True) -> Path | None:
+def _setup_jax(cache: bool = True) -> None:
     """float64, XLA:CPU loop kernels (``xla_flags.enable_cpu_loop_kernels``: one trajectory is
-    10–30× faster), and JAX's persistent compilation cache in ``_cache_dir()``, which it returns
-    (None: no cache).  Sweeps keep their traced programs in its ``programs/`` folder
-    (:func:`_program_cache`)."""
+    10–30× faster), and JAX's persistent compilation cache in ``_cache_dir()``.  Sweeps keep
+    their traced programs in its ``programs/`` folder (:func:`_program_cache`)."""
     import jax
 
     from .xla_flags import enable_cpu_loop_kernels
@@ -44,7 +43,6 @@ def _setup_jax(cache: bool = True) -> Path | None:
         jax.config.update("jax_compilation_cache_dir", str(where))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return where
 
 
 def _program_cache():

@@ -34,6 +34,7 @@ atomically, a few hundred kB each, and never removed: delete the folder to recla
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import inspect
 import os
@@ -80,13 +81,10 @@ def _versions() -> str:
 
 # Read once, when the package is imported: the source that runs, even if the files change later.
 _ENVIRONMENT = f"{_versions()}\nhyriso_jax={_package_source()}"
-_FILE_HASHES: dict[str, str] = {}  # a file's hash at its first use in this process (its code is loaded by then)
-
-
+@functools.cache
 def _file_hash(path: str) -> str:
-    if path not in _FILE_HASHES:
-        _FILE_HASHES[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    return _FILE_HASHES[path]
+    """A file's hash at its first use in this process (its code was loaded by then)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _source_of(obj) -> str | None:
