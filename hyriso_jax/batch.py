@@ -26,6 +26,7 @@ from .programs import ProgramCache
 from .simulation import Scenario, SolverConfig, _solve, _trajectory
 from ._unrolled import _PER_LEAF_MIN_BATCH
 from .uncertainty import UncertaintyModel, sample_key
+from .xla_flags import filter_jit
 
 
 def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Controller], model: UncertaintyModel,
@@ -113,7 +114,7 @@ def _sub_batch(width: int) -> int | None:
     return sub if width % parts == 0 and sub >= _SUB_BATCH_MIN else None
 
 
-@eqx.filter_jit
+@filter_jit
 def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
     def one(i, ops):
         seed_, nominal_, controllers_, model_ = ops

@@ -50,6 +50,7 @@ import jax
 import numpy as np
 
 from .runner import atomic_write_bytes
+from .xla_flags import compiler_options
 
 _FORMAT = 2  # bump when the key or the file layout changes
 _SUFFIX = ".jaxexport"
@@ -234,9 +235,10 @@ def _unexportable(fn, exc, flat) -> Callable:
 def _runner(exported) -> Callable:
     """``exported.call``, jit-compiled; on as many devices as it was exported for (the key holds
     the device count, so an entry read from the cache always has enough)."""
+    options = compiler_options() or None  # compiled as the traced entry point would be
     if exported.nr_devices == 1:
-        return jax.jit(exported.call)
+        return jax.jit(exported.call, compiler_options=options)
     # inputs replicated over the devices (the exported program shards them itself, by shard_map)
     mesh = jax.sharding.Mesh(np.array(jax.devices()[: exported.nr_devices]), ("devices",))
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-    return jax.jit(exported.call, in_shardings=replicated)
+    return jax.jit(exported.call, in_shardings=replicated, compiler_options=options)

@@ -20,6 +20,7 @@ from .config import RunConfig
 from .kinematics import robot_shape
 from .metrics import run_metrics, status_name
 from .simulation import Scenario, SolverConfig, Trajectory, simulate, solver_for
+from .xla_flags import filter_jit
 
 
 @dataclasses.dataclass
@@ -31,7 +32,7 @@ class RunResult:
     solver: SolverConfig
 
 
-@eqx.filter_jit
+@filter_jit
 def _simulate_with_metrics(scenario: Scenario, solver: SolverConfig):
     traj = simulate(scenario, solver)
     return traj, run_metrics(traj, scenario)

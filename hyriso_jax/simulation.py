@@ -37,6 +37,7 @@ from .references import Reference
 from .parameters import regressor_transpose_times, regressor_unrolled, theta
 from .robot import Robot
 from .subtasks import JointLimits, ObstacleAvoidance, Subtask
+from .xla_flags import filter_jit
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
 SOLVERS = ("auto", "tsit5", "adams", "diffrax_tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
@@ -364,7 +365,7 @@ def _trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Tr
     )
 
 
-@eqx.filter_jit
+@filter_jit
 def simulate(scenario: Scenario, config: SolverConfig = SolverConfig()) -> Trajectory:
     """Integrate the closed loop of ``scenario`` and return its :class:`Trajectory`."""
     return _trajectory(scenario, config, _solve(scenario, config))

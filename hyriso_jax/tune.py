@@ -46,6 +46,7 @@ from .simulation import (Scenario, SolverConfig, _events, _jump_times, _solver, 
                          loop_terms)
 from .subtasks import JointLimits, ObstacleAvoidance
 from .uncertainty import UncertaintyModel, sample_key
+from .xla_flags import filter_jit
 
 # gain name -> (allowed shapes, which controller kinds have it)
 TUNABLE = {
@@ -302,12 +303,12 @@ def _batch_loss(z, problem: TuningProblem, indices, weights, n_devices: int):
     return mean["total"], (mean, per)
 
 
-@eqx.filter_jit
+@filter_jit
 def _loss_jit(z, problem, indices, weights, n_devices):
     return _batch_loss(z, problem, indices, weights, n_devices)
 
 
-_value_and_grad = eqx.filter_jit(eqx.filter_value_and_grad(_batch_loss, has_aux=True))
+_value_and_grad = filter_jit(eqx.filter_value_and_grad(_batch_loss, has_aux=True))
 
 
 def _prepare_indices(indices, n_devices):
@@ -557,7 +558,7 @@ def _plain(d):
     return {k: (np.asarray(v).tolist()) for k, v in d.items()}
 
 
-@eqx.filter_jit
+@filter_jit
 def _nominal_terms_jit(problem, z):
     sc = apply_gains(problem.nominal, z, problem.specs)
     return solve_costs(sc, problem.objective, problem.solver)

@@ -1,4 +1,5 @@
-"""``xla_flags``: the XLA_FLAGS entry that lets XLA:CPU compile small solver loops into one kernel."""
+"""``xla_flags``: the XLA_FLAGS entry that lets XLA:CPU compile small solver loops into one kernel,
+and the compile options of the library's entry points."""
 
 import os
 import subprocess
@@ -6,8 +7,10 @@ import sys
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
+from hyriso_jax import xla_flags
 from hyriso_jax.xla_flags import LOOP_KERNEL_OPTION, LOOP_KERNEL_THRESHOLD, enable_cpu_loop_kernels, with_cpu_loop_kernels
 
 ENTRY = f"{LOOP_KERNEL_OPTION}={LOOP_KERNEL_THRESHOLD}"
@@ -65,3 +68,61 @@ def test_flag_makes_xla_hoist_the_loop(flags, hoisted):
     env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == str(hoisted)
+
+
+def test_cpu_compile_options_accepted():
+    """On a CPU the entry points compile with ``CPU_COMPILER_OPTIONS``; this fails (the options
+    come back empty, with a warning) if a jaxlib stops accepting them."""
+    assert jax.default_backend() == "cpu" and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", "")
+    assert xla_flags.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
+
+
+def test_refused_option_warns_and_falls_back(monkeypatch):
+    monkeypatch.setattr(xla_flags, "CPU_COMPILER_OPTIONS", {"xla_cpu_no_such_option": True})
+    with pytest.warns(RuntimeWarning, match=r"refuses \{'xla_cpu_no_such_option': True\}.*XLA's defaults"):
+        assert xla_flags.compiler_options.__wrapped__() == {}  # uncached: this process's answer stays
+
+
+def test_user_flag_is_kept():
+    """``--xla_cpu_use_fusion_emitters=…`` in XLA_FLAGS is the user's choice: no option is set."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true", "JAX_PLATFORMS": "cpu"}
+    code = "from hyriso_jax.xla_flags import compiler_options; print(compiler_options())"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "{}"
+
+
+def test_entry_points_compile_with_the_options(monkeypatch):
+    """The decorated entry points hand ``compiler_options()`` to XLA (an option XLA does not
+    know makes the compile fail), chosen at the first call, not at import."""
+    import hyriso_jax as hj
+    from hyriso_jax import batch, runner, tune
+
+    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, tune._loss_jit, tune._value_and_grad):
+        assert isinstance(fn, xla_flags._FilterJit), fn
+    monkeypatch.setattr(xla_flags, "compiler_options", lambda: {"xla_cpu_no_such_option": True})
+    f = xla_flags.filter_jit(lambda x, n: x * n)
+    assert f.__wrapped__(2.0, 3) == 6.0
+    with pytest.raises(Exception, match="xla_cpu_no_such_option"):
+        f(jnp.ones(3), 2)
+    monkeypatch.setattr(xla_flags, "compiler_options", lambda: {})
+    g = xla_flags.filter_jit(lambda x, n: x * n)
+    np_out = g(jnp.ones(3), 2)  # n is static (a Python int), as with equinox.filter_jit
+    assert np_out.tolist() == [2.0, 2.0, 2.0]
+
+
+def test_options_only_at_the_top_level():
+    """JAX refuses compile options on a nested jit: inside the user's jit (or vmap, grad) an
+    entry point is a plain filter_jit, and the results agree."""
+    assert xla_flags._top_level()
+    seen = []
+    jax.jit(lambda x: seen.append(xla_flags._top_level()) or x)(1.0)
+    assert seen == [False]
+    f = xla_flags.filter_jit(lambda x: jnp.sin(x) * 2)
+    x = jnp.linspace(0.0, 1.0, 5)
+    top = f(x)
+    nested = jax.jit(lambda y: f(y) + 0.0)(x)
+    vmapped = jax.vmap(f)(x)
+    grad = jax.grad(lambda y: f(y).sum())(x)
+    np.testing.assert_allclose(np.asarray(nested), np.asarray(top), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(vmapped), np.asarray(top), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(grad), 2 * np.cos(np.asarray(x)), rtol=1e-14)
