@@ -56,6 +56,12 @@ from hyriso_jax.uncertainty import make_uncertainty, sample_key  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _jit(f):
+    """``jax.jit`` with the compile options of the library's own entry points, so that the model
+    rows are compiled as the batch is."""
+    return jax.jit(f, compiler_options=hj.xla_flags.compiler_options() or None)
+
+
 def _time(f, *args, repeat=5, number=1):
     """Best-of-``repeat`` wall time of ``number`` calls (result blocked on)."""
     best = float("inf")
@@ -99,12 +105,12 @@ def bench_model(quick: bool) -> list[dict]:
 
         fns[f"closed-loop RHS ({kind})"] = rhs
     for name, f in fns.items():
-        one = jax.jit(f)
+        one = _jit(f)
         t0 = time.perf_counter()
         jax.block_until_ready(one(robot, q[0], qd[0], v[0], a[0]))
         compile_one = time.perf_counter() - t0
         t_one = _time(one, robot, q[0], qd[0], v[0], a[0], repeat=5, number=200 if not quick else 20)
-        vm = jax.jit(jax.vmap(f, in_axes=(None, 0, 0, 0, 0)))
+        vm = _jit(jax.vmap(f, in_axes=(None, 0, 0, 0, 0)))
         t0 = time.perf_counter()
         jax.block_until_ready(vm(robot, q, qd, v, a))
         compile_vm = time.perf_counter() - t0
@@ -133,6 +139,8 @@ def _flat_rhs(rc):
     def f(t, y):
         return ravel_pytree(vector_field(t, unravel(y), sc))[0]
 
+    # plain jax.jit, as a user would write it (XLA's default emitters: the 08:53 run of 2026-12-18
+    # used the library's options here; one process, alternating: 0.85-0.88 s against 0.74-0.85 s)
     fj = jax.jit(f)
     jj = jax.jit(jax.jacfwd(f, argnums=1))
     return (lambda t, y: np.asarray(fj(t, y))), (lambda t, y: np.asarray(jj(t, y))), np.asarray(y0), unravel
@@ -371,7 +379,8 @@ def bench_tuning(B: int, horizon: float, checkpoints: list[str]) -> list[dict]:
 def write_markdown(path: Path, res: dict) -> None:
     L = [f"# hyriso_jax benchmark ({res['meta']['date']}, {res['meta']['machine']})", ""]
     L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within one run (one section).",
-          f"XLA_FLAGS: `{res['meta'].get('xla_flags') or '(none)'}`.", ""]
+          f"XLA_FLAGS: `{res['meta'].get('xla_flags') or '(none)'}`; compile options of the entry points (and of the "
+          f"model rows; LSODA's right-hand side is plain jax.jit since 2026-12-18 09:20): `{res['meta'].get('compiler_options', '(not recorded)')}`.", ""]
     dated = {k: m["date"] for k, m in res.get("section_meta", {}).items() if m.get("date") != res["meta"]["date"]}
     if dated:
         L += ["Sections kept from earlier runs: " + ", ".join(f"{k} ({d})" for k, d in sorted(dated.items())) + ".", ""]
@@ -451,7 +460,7 @@ def main(argv=None):
              for c in args.controllers.split(",")}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick,
-            "xla_flags": os.environ.get("XLA_FLAGS", "")}
+            "xla_flags": os.environ.get("XLA_FLAGS", ""), "compiler_options": hj.xla_flags.compiler_options()}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = {"meta": meta, "section_meta": {}}
