@@ -380,7 +380,7 @@ def write_markdown(path: Path, res: dict) -> None:
     L = [f"# hyriso_jax benchmark ({res['meta']['date']}, {res['meta']['machine']})", ""]
     L += [f"Devices: {res['meta']['devices']}; float64. Ratios are measured within one run (one section).",
           f"XLA_FLAGS: `{res['meta'].get('xla_flags') or '(none)'}`; compile options of the entry points (and of the "
-          f"model rows; LSODA's right-hand side is plain jax.jit since 2026-12-18 09:20): `{res['meta'].get('compiler_options', '(not recorded)')}`.", ""]
+          f"model rows; LSODA's right-hand side is plain jax.jit after the run of 2026-12-18 08:53): `{res['meta'].get('compiler_options', '(not recorded)')}`.", ""]
     dated = {k: m["date"] for k, m in res.get("section_meta", {}).items() if m.get("date") != res["meta"]["date"]}
     if dated:
         L += ["Sections kept from earlier runs: " + ", ".join(f"{k} ({d})" for k, d in sorted(dated.items())) + ".", ""]

@@ -98,20 +98,38 @@ def check_seed(seed) -> None:
 # closed loop switches to its stacked fusion barrier (``_unrolled.barrier``), and 64 was slower
 # (14.3 ms in the second run).  Accelerators keep the whole slice in one vmap.
 _CPU_SUB_BATCH = 128
-# Nor are the parts narrower than the barrier's per-leaf width: a slice of 192 stays one vmap
-# rather than 2 × 96 on the stacked barrier.
+# Nor are those parts narrower than the barrier's per-leaf width: a slice of 192 is not run as
+# 2 × 96 on the stacked barrier (but as 6 × 32, below).
 _SUB_BATCH_MIN = _PER_LEAF_MIN_BATCH
+# Slices between this width and _CPU_SUB_BATCH run as sub-batches of at most this width: a
+# vmapped solve up to about this width is compiled into one loop kernel
+# (``xla_flags.enable_cpu_loop_kernels``), a wider one is not, and on the stacked barrier it is
+# the slowest of all.  N = 64, circle, 24 s,
+# one process, alternating, 3 calls each (2026-12-18, with the compile option): adaptive 4.8–6.2
+# ms per sample in sub-batches of 32, 6.0–6.1 in 16, 21.6–25.2 as one vmap; robust (ESDIRK5)
+# 33.6–40.7, 41.9–47.0 and 66.6–74.2.  At N = 256 sub-batches of 128 stay the faster (adaptive
+# 4.4–4.7 against 5.0–5.2 ms in 32).
+_LOOP_KERNEL_BATCH = 32
+
+
+def _equal_parts(width: int, limit: int, minimum: int) -> int | None:
+    """The width of the fewest equal parts of at most ``limit`` and at least ``minimum``, if any."""
+    parts = -(-width // limit)
+    sub = width // parts
+    return sub if width % parts == 0 and sub >= minimum else None
 
 
 def _sub_batch(width: int) -> int | None:
-    """The sub-batch width for a per-device slice of ``width`` (None: one vmap): the slice in
-    equal parts of at most ``_CPU_SUB_BATCH`` and at least ``_SUB_BATCH_MIN`` on a CPU, if such
-    parts exist."""
-    if jax.default_backend() != "cpu" or width <= _CPU_SUB_BATCH:
+    """The sub-batch width for a per-device slice of ``width`` on a CPU (None: one vmap).
+
+    A slice wider than ``_CPU_SUB_BATCH`` runs in equal parts of at most ``_CPU_SUB_BATCH`` and
+    at least ``_SUB_BATCH_MIN``; failing that, and for slices between ``_LOOP_KERNEL_BATCH`` and
+    ``_CPU_SUB_BATCH``, in equal parts of at most ``_LOOP_KERNEL_BATCH``.  Slices up to
+    ``_LOOP_KERNEL_BATCH``, of exactly ``_CPU_SUB_BATCH`` or without such parts are one vmap."""
+    if jax.default_backend() != "cpu" or width <= _LOOP_KERNEL_BATCH or width == _CPU_SUB_BATCH:
         return None
-    parts = -(-width // _CPU_SUB_BATCH)
-    sub = width // parts
-    return sub if width % parts == 0 and sub >= _SUB_BATCH_MIN else None
+    wide = _equal_parts(width, _CPU_SUB_BATCH, _SUB_BATCH_MIN) if width > _CPU_SUB_BATCH else None
+    return wide if wide is not None else _equal_parts(width, _LOOP_KERNEL_BATCH, 1)
 
 
 @filter_jit

@@ -272,14 +272,21 @@ def test_large_batch_equals_small_chunks(cfg, sweep16):
 
 def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
     """A device's slice run as consecutive vmapped sub-batches (what a CPU does with wide
-    batches, ``batch._CPU_SUB_BATCH``; set to 4 here) gives the per-sample results of one vmap."""
+    batches, ``batch._CPU_SUB_BATCH``, set to 4 here, and with slices narrower than that but
+    wider than ``batch._LOOP_KERNEL_BATCH``) gives the per-sample results of one vmap."""
     from hyriso_jax.batch import _sub_batch
 
+    assert [_sub_batch(w) for w in (16, 32, 64, 96, 100, 127, 128, 256, 384, 192, 1024)] == [
+        None, None, 32, 32, 25, None, None, 128, 128, 32, 128]  # 127 is prime; 192 → 6 × 32, not 2 × 96
+    monkeypatch.setattr(hyriso_jax.batch, "_LOOP_KERNEL_BATCH", 1)  # no narrow parts: the wide rule alone
     monkeypatch.setattr(hyriso_jax.batch, "_CPU_SUB_BATCH", 4)
     monkeypatch.setattr(hyriso_jax.batch, "_SUB_BATCH_MIN", 4)
-    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9, 6)] == [None, 4, None, 4, None, None]  # 9 → 3 × 3 is too narrow
+    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9, 6)] == [None, 4, 1, 4, 1, 1]  # 9 → 3 × 3 is too narrow
     monkeypatch.setattr(hyriso_jax.batch, "_SUB_BATCH_MIN", 3)
-    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9, 6)] == [None, 4, None, 4, 3, 3]
+    assert [_sub_batch(w) for w in (4, 8, 10, 12, 9, 6)] == [None, 4, 1, 4, 3, 3]
+    monkeypatch.setattr(hyriso_jax.batch, "_LOOP_KERNEL_BATCH", 2)
+    assert [_sub_batch(w) for w in (2, 3, 4, 6, 8, 10, 9)] == [None, None, None, 3, 4, 2, 3]
+    monkeypatch.setattr(hyriso_jax.batch, "_LOOP_KERNEL_BATCH", 1)
     sub = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(12),
                                          cfg.run.solver, n_devices=1)
     sub = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(sub).items()}
