@@ -23,7 +23,8 @@ kernel emitters instead of its MLIR "fusion emitters" (``xla_cpu_use_fusion_emit
 XLA:CPU emits each of a program's ~500 fusions separately, and the fusion emitters build an MLIR
 context and pattern sets for each one, single-threaded.  Adaptive circle, 24 s, 2026-12-18, one
 machine: XLA's compile of a batch of 64 took 8.2–8.6 s instead of 14.0–15.8 s (a new process per
-setting, 3 rounds); the robust batch of 256 (ESDIRK5) 14.0 instead of 20.8 s; and the batch of
+setting, 3 rounds); the robust batch of 256 (ESDIRK5) 14.0 instead of 20.8 s (one process, one
+after the other, XLA's defaults first); and the batch of
 1024 ran in 4.9–5.8 s instead of 6.9–9.3 s (both programs in one process, alternating, either
 compiled first), with the same step counts and per-sample metrics equal to 1e-12.  One
 trajectory (a loop kernel) and the robust batch ran as fast either way.  Unlike an ``XLA_FLAGS``

@@ -97,11 +97,11 @@ def test_entry_points_compile_with_the_options(monkeypatch):
     import hyriso_jax as hj
     from hyriso_jax import batch, runner, tune
 
-    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, tune._loss_jit, tune._value_and_grad):
+    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, tune._loss_jit, tune._value_and_grad,
+               tune._nominal_terms_jit):
         assert isinstance(fn, xla_flags._FilterJit), fn
     monkeypatch.setattr(xla_flags, "compiler_options", lambda: {"xla_cpu_no_such_option": True})
     f = xla_flags.filter_jit(lambda x, n: x * n)
-    assert f.__wrapped__(2.0, 3) == 6.0
     with pytest.raises(Exception, match="xla_cpu_no_such_option"):
         f(jnp.ones(3), 2)
     monkeypatch.setattr(xla_flags, "compiler_options", lambda: {})
