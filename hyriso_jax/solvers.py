@@ -378,8 +378,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
     """Kværnø's ESDIRK 5(4) with a simplified Newton iteration that exploits the closed loop's
     second-order structure, for the stiff robust loop.
 
-    * One Jacobian per step (forward differences of the vector field at the step's start, in
-      one vmapped call; only the rows of q̈ and Θ̂̇ are used, since ``∂q̇/∂(q, q̇) = (0, I)``).
+    * One Jacobian per step (forward differences of the vector field at the step's start, one
+      state after the other; only the rows of q̈ and Θ̂̇ are used, since ``∂q̇/∂(q, q̇) = (0, I)``).
     * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
       once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
@@ -434,13 +434,17 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         def f(t, x):
             return _second_order_flatten(terms.vf(t, unflatten(x), args))[0]
 
-        # one Jacobian per step by forward differences, f at y₀ and at y₀ + δᵢeᵢ in one vmapped
-        # call (cheaper to run and to compile than jacfwd's JVPs; J only sets the Newton
-        # iteration's contraction, not the solution it converges to, so it carries no gradient)
+        # one Jacobian per step by forward differences, f at y₀ and at y₀ + δᵢeᵢ (cheaper to run
+        # and to compile than jacfwd's JVPs; J only sets the Newton iteration's contraction, not
+        # the solution it converges to, so it carries no gradient).  The states one after the
+        # other (a scan), not vmapped: circle, 24 s, 2026-12-18, one process per setting, the
+        # robust batch of 16 in lanes (``batch``) compiled and ran 7.7–7.8 s to its first result
+        # instead of 8.7–9.7 s, at 19–20 ms per sample either way; 128 samples in one vmap ran at
+        # 15 instead of 25–28 ms per sample (9 × 128 vmapped states left the caches)
         delta = jnp.sqrt(jnp.finfo(dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
         delta = (x0 + delta) - x0  # the step actually taken in floating point
         X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
-        F = jax.vmap(lambda x: f(t0, x))(X)
+        F = jax.lax.map(lambda x: f(t0, x), X)
         f0 = F[0]
         # the rows of q̈ (and Θ̂̇): (N − n, N)
         G = jax.lax.stop_gradient(((F[1:, n:] - f0[None, n:]) / delta[:, None]).T)
