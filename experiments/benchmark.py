@@ -49,7 +49,7 @@ import numpy as np  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax import config as hconfig  # noqa: E402
-from hyriso_jax.batch import batch_metrics  # noqa: E402
+from hyriso_jax.batch import batch_metrics, resolve_layout  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
 from hyriso_jax.uncertainty import make_uncertainty, sample_key  # noqa: E402
 
@@ -184,8 +184,11 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
     Each batch is timed ``repeat`` times (the same samples) and the fastest counts,
     as LSODA's fastest of ``scipy_repeat`` solves does."""
     out = {}
+    references = {}  # (kind, solver) -> the Python loop's and LSODA's figures, shared by the layouts
     for entry in kinds:
-        kind, _, solver = entry.partition(":")  # "robust:tsit5": the robust loop on another solver
+        base, _, layout = entry.partition("@")  # "robust@vmap": the batch in the given layout
+        kind, _, solver = base.partition(":")  # "robust:tsit5": the robust loop on another solver
+        layout = layout or "auto"
         rc = _circle_run(kind, horizon)
         if solver:
             rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, solver=solver), rc.source)
@@ -198,12 +201,12 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         for B in batch_sizes[entry]:
             idx = np.arange(B)
             t0 = time.perf_counter()
-            jax.block_until_ready(batch_metrics(short, ctrls, model, 0, idx, rc.solver))
+            jax.block_until_ready(batch_metrics(short, ctrls, model, 0, idx, rc.solver, layout=layout))
             first = time.perf_counter() - t0
             walls = []
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx + B, rc.solver))
+                res = jax.block_until_ready(batch_metrics(rc.scenario, ctrls, model, 0, idx + B, rc.solver, layout=layout))
                 walls.append(time.perf_counter() - t0)
             wall = min(walls)
             steps = np.asarray(res[kind]["n_steps"])
@@ -212,34 +215,38 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
                          "failed": int((np.asarray(res[kind]["status"]) != 0).sum())})
             print(f"  {kind} B={B:5d}: {wall:8.2f}s  {B / wall:8.2f} samples/s  steps mean {steps.mean():.0f} max {steps.max()}", flush=True)
             _release_compiled()
-        # Python loop of single solves (what a user writes without vmap): B = 1 calls
-        from hyriso_jax.runner import execute
+        if (kind, solver) not in references:
+            # Python loop of single solves (what a user writes without vmap): B = 1 calls
+            from hyriso_jax.runner import execute
 
-        loop_times = []
-        for i in range(loop_n):
-            sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
-            r = execute(hconfig.RunConfig("loop", sc, rc.solver, "bench"))
-            loop_times.append(r.wall_s)
-        loop_per = float(np.median(loop_times[1:] if len(loop_times) > 1 else loop_times))
-        # SciPy LSODA on the same samples
-        scipy_times, agree = [], []
-        for i in range(scipy_n):
-            sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
-            rci = hconfig.RunConfig("scipy", sc, rc.solver, "bench")
-            wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol, scipy_repeat)
-            scipy_times.append(wall)
-            tr = hj_simulate(rci)
-            valid = np.asarray(tr.valid)
-            q_jax = np.asarray(tr.q)[valid][-1]
-            x_j = np.asarray(hj.tip_position(sc.plant, jnp.asarray(q_jax)))
-            x_s = np.asarray(hj.tip_position(sc.plant, jnp.asarray(q_end)))
-            agree.append(float(np.linalg.norm(x_j - x_s)))
-        scipy_per = float(np.median(scipy_times)) if scipy_times else float("nan")
+            loop_times = []
+            for i in range(loop_n):
+                sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
+                r = execute(hconfig.RunConfig("loop", sc, rc.solver, "bench"))
+                loop_times.append(r.wall_s)
+            loop_per = float(np.median(loop_times[1:] if len(loop_times) > 1 else loop_times))
+            # SciPy LSODA on the same samples
+            scipy_times, agree = [], []
+            for i in range(scipy_n):
+                sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
+                rci = hconfig.RunConfig("scipy", sc, rc.solver, "bench")
+                wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol, scipy_repeat)
+                scipy_times.append(wall)
+                tr = hj_simulate(rci)
+                valid = np.asarray(tr.valid)
+                q_jax = np.asarray(tr.q)[valid][-1]
+                x_j = np.asarray(hj.tip_position(sc.plant, jnp.asarray(q_jax)))
+                x_s = np.asarray(hj.tip_position(sc.plant, jnp.asarray(q_end)))
+                agree.append(float(np.linalg.norm(x_j - x_s)))
+            scipy_per = float(np.median(scipy_times)) if scipy_times else float("nan")
+            references[kind, solver] = (loop_per, scipy_per, agree)
+        loop_per, scipy_per, agree = references[kind, solver]
         for row in rows:
             row["speedup_vs_lsoda"] = scipy_per / row["per_sample_s"]
             row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
         out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per, "lsoda_repeat": scipy_repeat,
                      "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": hj.solver_for(rc.solver.solver, kind),
+                     "layout": resolve_layout(layout, ctrls, rc.solver),
                      "rtol": rc.solver.rtol, "atol": rc.solver.atol}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
         _release_compiled()
@@ -395,7 +402,8 @@ def write_markdown(path: Path, res: dict) -> None:
     if "batch" in res:
         for kind, b in res["batch"].items():
             n_rep = len(b["rows"][0].get("walls_s", [0])) if b["rows"] else 1
-            L += [f"## Batch: circle, {kind} ({b['solver']}, rtol {b['rtol']:g}, atol {b['atol']:g}, {b['horizon_s']:g} s)", "",
+            L += [f"## Batch: circle, {kind} ({b['solver']}, layout {b.get('layout', 'vmap')}, rtol {b['rtol']:g}, atol {b['atol']:g}, "
+                  f"{b['horizon_s']:g} s)", "",
                   f"wall: the fastest of {n_rep} timed call(s) of the same samples.", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
                   f"(the median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each; tip agreement with the "
@@ -441,8 +449,9 @@ def main(argv=None):
                    help="B for the 'robust:solver' entries, e.g. 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the "
                         "24 s circle); 'adaptive:solver' entries (e.g. 'adaptive:adams') take --batch-sizes")
     p.add_argument("--horizon", type=float, default=24.0)
-    p.add_argument("--controllers", default="adaptive,robust,adaptive:adams,robust:tsit5",
-                   help="controller kinds of the batch section; 'kind:solver' overrides the config's solver")
+    p.add_argument("--controllers", default="adaptive,adaptive@lanes,robust,robust@vmap,adaptive:adams,robust:tsit5",
+                   help="controller kinds of the batch section; 'kind:solver' overrides the config's solver, "
+                        "'kind@layout' the batch layout (vmap or lanes; default auto: lanes for the implicit solvers on a CPU)")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
@@ -456,7 +465,8 @@ def main(argv=None):
     horizon = 1.0 if args.quick else args.horizon
     parse = lambda text: [int(x) for x in text.split(",")]  # noqa: E731
     sizes = {"adaptive": parse(args.batch_sizes), "robust": parse(args.robust_batch_sizes)}
-    sizes = {c: [2] if args.quick else sizes.get(c, parse(args.batch_sizes if c.startswith("adaptive:") else args.explicit_batch_sizes))
+    base = lambda c: c.partition("@")[0]  # noqa: E731
+    sizes = {c: [2] if args.quick else sizes.get(base(c), parse(args.batch_sizes if c.startswith("adaptive:") else args.explicit_batch_sizes))
              for c in args.controllers.split(",")}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick,

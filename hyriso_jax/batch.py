@@ -6,6 +6,17 @@ all local devices (an adaptive-step while-loop auto-sharded by ``jit`` is very s
 device runs its own vmapped solve on its slice of the indices).  Multi-host: initialise
 ``jax.distributed`` first; ``jax.devices()`` then spans every host and the same call shards
 over all of them (see the README).
+
+Two layouts of a device's slice (``layout``): ``"vmap"``, the samples side by side in one
+vmapped solve (or consecutive vmapped sub-batches), each solve stepping until its slowest member
+is done; and ``"lanes"``, one sample after the other (``jax.lax.map`` over single trajectories),
+each solve a loop kernel of its own on a CPU.  ``"auto"`` takes lanes on a CPU when a controller
+runs on an implicit solver (``simulation.IMPLICIT_SOLVERS``, the robust loop's ESDIRK5), vmap
+otherwise.  Circle, 24 s, one process, alternating (2026-12-18): the robust batch of 64 ran at
+18–20 ms per sample in lanes against 38–42 ms as one vmap and 29–33 ms in sub-batches of 16,
+and compiled in 9.2–10.5 s against 11.8–11.9 s (no vmap to trace); the adaptive batch of 64
+ran at 6.4–6.9 ms per sample in lanes against 5.3–6.0 ms in sub-batches of 32 (4.4 ms in the
+128-wide sub-batches of B = 1024) and compiled in 6.2–6.5 s against 9.6–10.3 s.
 """
 
 from __future__ import annotations
@@ -23,10 +34,12 @@ from .controllers import Controller
 from .metrics import run_metrics
 from .parameters import theta
 from .programs import ProgramCache
-from .simulation import Scenario, SolverConfig, _solve, _trajectory
+from .simulation import IMPLICIT_SOLVERS, Scenario, SolverConfig, _solve, _trajectory, solver_for
 from ._unrolled import _PER_LEAF_MIN_BATCH
 from .uncertainty import UncertaintyModel, sample_key
-from .xla_flags import filter_jit
+from .xla_flags import filter_jit, outside_loop_kernels
+
+LAYOUTS = ("auto", "vmap", "lanes")
 
 
 def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Controller], model: UncertaintyModel,
@@ -44,7 +57,8 @@ def _one_sample(index, seed, nominal: Scenario, controllers: Mapping[str, Contro
     return out
 
 
-def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_batch: int | None = None):
+def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_batch: int | None = None,
+                 lanes: bool = False):
     """``jax.vmap(lambda i: fn(i, operands))(indices)``, with the indices split over the first
     ``n_devices`` local devices by ``jax.shard_map`` (each device runs its own vmapped solve;
     ``operands`` are replicated).  B must be a multiple of ``n_devices``.  Call it inside ``jit``;
@@ -52,10 +66,15 @@ def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_ba
 
     ``sub_batch``: each device runs its slice as consecutive vmapped sub-batches of this width
     (``jax.lax.map`` with ``batch_size``; it must divide the slice), each solve stopping at its
-    own slowest member."""
+    own slowest member.  ``lanes``: each device runs its samples one at a time instead
+    (``jax.lax.map`` of ``fn`` itself, no vmap; ``sub_batch`` is then ignored)."""
 
     def per_slice(idx, ops):
         one = lambda i: fn(i, ops)  # noqa: E731
+        if lanes:
+            # each sample's solver loops stay loop kernels, the loop over the samples does not
+            # become one (see xla_flags.outside_loop_kernels)
+            return jax.lax.map(lambda i: one(outside_loop_kernels(i)), idx)
         if sub_batch is None or sub_batch >= idx.shape[0]:
             return jax.vmap(one)(idx)
         if idx.shape[0] % sub_batch:
@@ -132,14 +151,27 @@ def _sub_batch(width: int) -> int | None:
     return wide if wide is not None else _equal_parts(width, _LOOP_KERNEL_BATCH, 1)
 
 
+def resolve_layout(layout: str, controllers: Mapping[str, Controller], config: SolverConfig) -> str:
+    """``"vmap"`` or ``"lanes"``: ``layout`` itself, or what ``"auto"`` stands for (lanes on a CPU
+    when any of ``controllers`` runs on an implicit solver, vmap otherwise)."""
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout: expected one of {list(LAYOUTS)}, got {layout!r}")
+    if layout != "auto":
+        return layout
+    if jax.default_backend() != "cpu":
+        return "vmap"
+    implicit = any(solver_for(config.solver, c.kind) in IMPLICIT_SOLVERS for c in controllers.values())
+    return "lanes" if implicit else "vmap"
+
+
 @filter_jit
-def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int):
+def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices: int, layout: str = "vmap"):
     def one(i, ops):
         seed_, nominal_, controllers_, model_ = ops
         return _one_sample(i, seed_, nominal_, controllers_, model_, config)
 
     sub = _sub_batch(indices.shape[0] // n_devices)
-    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices, sub)
+    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices, sub, lanes=layout == "lanes")
 
 
 def batch_metrics(
@@ -151,6 +183,7 @@ def batch_metrics(
     config: SolverConfig = SolverConfig(),
     n_devices: int | None = None,
     programs: ProgramCache | None = None,
+    layout: str = "auto",
 ) -> dict:
     """Simulate samples ``indices`` of the sweep ``(model, seed)`` under every controller.
 
@@ -162,10 +195,16 @@ def batch_metrics(
     With ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache`), the traced program is
     kept on disk, so that a new process with the same structure skips tracing; it needs
     ``EQX_ON_ERROR=nan`` (see :mod:`hyriso_jax.programs`), else it runs traced with a warning.
+    ``layout``: ``"vmap"``, ``"lanes"`` or ``"auto"`` (see the module docstring).  In lanes a
+    sample's results do not depend on the batch width at all; against its single solve
+    (``simulate``) or a vmapped batch they agree to rounding, which the robust loop's Newton
+    iterations amplify to about 1e-8 relative (a step or two more or fewer in 1 200).
     """
+    layout = resolve_layout(layout, controllers, config)
     n_devices = n_devices or len(jax.devices())
     check_seed(seed)
     idx_p, B = pad_indices(indices, n_devices)
-    args = (jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config, n_devices)
+    args = (jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config, n_devices,
+            layout)
     out = _batch_sharded(*args) if programs is None else programs(_batch_sharded, *args)
     return jax.tree.map(lambda x: x[:B], out) if idx_p.shape[0] != B else out

@@ -122,7 +122,7 @@ def _cmd_sweep(args) -> int:
     from .config import load_sweep
     from .sweep import SweepError, run_sweep
 
-    cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed)
+    cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed, layout=args.layout)
     try:
         summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress, programs=_program_cache())
     except SweepError as exc:
@@ -206,6 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--samples", type=int, help="number of samples N (overrides the config)")
     sw.add_argument("--chunk", type=int, help="chunk size B (overrides the config)")
     sw.add_argument("--seed", type=int, help="seed (overrides the config)")
+    sw.add_argument("--layout", choices=("auto", "vmap", "lanes"),
+                    help="samples side by side in vmapped solves, or one at a time per device (default: the "
+                         "config's, else auto: lanes on a CPU when a controller runs on an implicit solver)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
     rs = sub.add_parser("run-sample", help="re-run one sample of a sweep alone (all its controllers)")

@@ -400,16 +400,17 @@ def load_run(path: str | Path) -> RunConfig:
 # Sweep configurations (nominal run + controllers + uncertainty)
 # ---------------------------------------------------------------------------------------------
 
-_SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "controllers", "uncertainty"}
+_SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "layout", "controllers", "uncertainty"}
 _UNC_KEYS = {"default", "params", "q0", "disturbance", "obstacles"}
 
 
 class SweepConfig:
     """A validated sweep: the nominal ``run``, the ``controllers`` to compare, the ``model``."""
 
-    def __init__(self, name, run, controllers, model, samples, chunk, seed, source, raw):
+    def __init__(self, name, run, controllers, model, samples, chunk, seed, source, raw, layout="auto"):
         self.name, self.run, self.controllers, self.model = name, run, controllers, model
         self.samples, self.chunk, self.seed, self.source, self.raw = samples, chunk, seed, source, raw
+        self.layout = layout  # batch_metrics' layout: "auto", "vmap" or "lanes"
 
 
 def _int(where, v, minimum):
@@ -453,7 +454,8 @@ def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty
         raise ConfigError(f"{where}: {exc}") from None
 
 
-def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None = None, seed: int | None = None) -> SweepConfig:
+def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None = None, seed: int | None = None,
+               layout: str | None = None) -> SweepConfig:
     """Read and validate a sweep config (``configs/sweeps/*.toml``); CLI overrides win."""
     path = Path(path)
     data = read_toml(path)
@@ -465,7 +467,7 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
             raise ConfigError(f"{src}: a run config can be swept only with a [sweep] table "
                               "(samples, chunk, seed, [sweep.uncertainty]); or write a sweep config")
         sw = data_run.pop("sweep")
-        _check_keys(f"{src}: sweep", sw, {"samples", "chunk", "seed", "uncertainty", "description"}, {"uncertainty"})
+        _check_keys(f"{src}: sweep", sw, {"samples", "chunk", "seed", "layout", "uncertainty", "description"}, {"uncertainty"})
         run = run_from_dict(data_run, src, path.parent)
         name = data_run.get("name", path.stem)
         data = dict(sw, name=name, run=src)
@@ -487,8 +489,15 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
     seed = _int(f"{src}: seed", seed if seed is not None else data.get("seed", 0), 0)
     if seed >= 2**32:
         raise ConfigError(f"{src}: seed: must be below 2**32, got {seed}")
+    from .batch import LAYOUTS
+
+    layout = layout if layout is not None else data.get("layout", "auto")
+    if layout not in LAYOUTS:
+        raise ConfigError(f"{src}: layout: expected one of {list(LAYOUTS)}, got {layout!r}")
     raw = dict(data, samples=samples, chunk=chunk, seed=seed, run=str(run.source))
-    return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw)
+    if layout != "auto":  # (so that the configs of earlier sweeps keep their fingerprints)
+        raw["layout"] = layout
+    return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw, layout)
 
 
 # ---------------------------------------------------------------------------------------------

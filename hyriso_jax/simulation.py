@@ -41,6 +41,7 @@ from .xla_flags import filter_jit
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
 SOLVERS = ("auto", "tsit5", "adams", "diffrax_tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
+IMPLICIT_SOLVERS = ("rodas4", "esdirk5", "kvaerno5", "kvaerno3")  # a linear solve (and Newton iterations) per step
 
 
 class Scenario(eqx.Module):

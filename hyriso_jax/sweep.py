@@ -52,7 +52,16 @@ def fingerprint(cfg: SweepConfig) -> str:
     h.update(repr((cfg.run.solver, cfg.samples, cfg.chunk, cfg.seed, MANIFEST_VERSION)).encode())
     if cfg.run.solver.solver == "auto":  # (only then: a named solver's sweeps keep their fingerprints)
         h.update(repr(sorted(resolved_solvers(cfg).items())).encode())
+    if resolved_layout(cfg) == "lanes":  # (vmapped sweeps keep the fingerprints they had before lanes)
+        h.update(b"layout=lanes")
     return h.hexdigest()
+
+
+def resolved_layout(cfg: SweepConfig) -> str:
+    """The layout the sweep's chunks run in (``"auto"`` resolved; see :mod:`hyriso_jax.batch`)."""
+    from .batch import resolve_layout
+
+    return resolve_layout(cfg.layout, cfg.controllers, cfg.run.solver)
 
 
 def resolved_solvers(cfg: SweepConfig) -> dict[str, str]:
@@ -89,14 +98,14 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
     manifest = {
         "version": MANIFEST_VERSION, "name": cfg.name, "fingerprint": fp, "config": to_jsonable(cfg.raw),
         "samples": cfg.samples, "chunk": cfg.chunk, "seed": cfg.seed, "controllers": list(cfg.controllers),
-        "solvers": resolved_solvers(cfg), "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
+        "solvers": resolved_solvers(cfg), "layout": resolved_layout(cfg), "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
     }
     if man_path.exists():
         old = json.loads(man_path.read_text())
         if old.get("fingerprint") != fp:
             raise SweepError(
                 f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
-                "or the solver that solver = \"auto\" stands for); "
+                "or the solver that solver = \"auto\" or the layout that layout = \"auto\" stands for); "
                 "use another --out folder or delete this one"
             )
     else:
@@ -136,7 +145,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
             idx = np.arange(s, s + cfg.chunk)
             idx = np.minimum(idx, e - 1)
             res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver,
-                                programs=programs)
+                                programs=programs, layout=cfg.layout)
             flat = {k: v[: e - s] for k, v in _flatten(res).items()}
             import io
 

@@ -148,6 +148,21 @@ class _FilterJit:
         return self._jit().lower(*args, **kwargs)
 
 
+def outside_loop_kernels(x):
+    """``x``, passed through a sort of two copies of it: a loop whose body computes this is not
+    compiled into one loop kernel (XLA:CPU does not hoist a loop that holds a sort), while the
+    loops nested in it still can be.
+
+    ``jax.lax.map`` over single trajectories would otherwise become one kernel with the solver
+    loops of the sample, its sampling and its metrics in it, which LLVM optimises as one function
+    on one thread: the robust batch of 16 (circle, 24 s, 2026-12-18) took 13.5 s of XLA compile
+    that way and 8.1–9.0 s with the sort, and ran as fast (18–20 ms per sample).  On other
+    backends the sort is one more tiny op."""
+    import jax.numpy as jnp
+
+    return jnp.sort(jnp.stack([x, x]))[0]
+
+
 def _top_level() -> bool:
     """True outside every JAX transformation (no jit, vmap or grad is tracing)."""
     from jax._src import core

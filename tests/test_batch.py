@@ -295,6 +295,44 @@ def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
         hyriso_jax.batch.sharded_vmap(lambda i, ops: i, jnp.arange(8), (), 1, sub_batch=5)
 
 
+def test_lanes_equal_one_vmap_and_do_not_depend_on_the_order(cfg, sweep16):
+    """``layout="lanes"`` (each sample its own solve, one after the other): the per-sample results
+    of the vmapped chunk-4 sweep (to rounding), and a sample's result is the same to the last bit
+    wherever it sits in the batch."""
+    def lanes(idx):
+        res = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx,
+                                             cfg.run.solver, n_devices=1, layout="lanes")
+        return {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(res).items()}
+
+    a, b = lanes(np.arange(4)), lanes(np.array([3, 2, 1, 0]))
+    keys = _result_keys(sweep16["r"])
+    assert_same_results(a, sweep16["r"], keys, rows_b=slice(0, 4))
+    for k in keys:
+        np.testing.assert_array_equal(b[k][::-1], a[k], err_msg=k)
+
+
+def test_layout_auto_and_bad_layout(cfg):
+    """``auto`` is lanes on a CPU when a controller runs on an implicit solver (the robust loop's
+    ESDIRK5 under ``solver = "auto"``), vmap otherwise; an unknown layout is named with the
+    allowed ones before anything is traced."""
+    import dataclasses
+
+    from hyriso_jax.batch import resolve_layout
+
+    full = hyriso_jax.config.load_sweep(SWEEP_TOML)  # adaptive and robust
+    solver = full.run.solver
+    assert solver.solver == "auto"
+    assert resolve_layout("auto", full.controllers, solver) == "lanes"
+    assert resolve_layout("auto", {"a": full.controllers["adaptive"]}, solver) == "vmap"
+    assert resolve_layout("auto", full.controllers, dataclasses.replace(solver, solver="tsit5")) == "vmap"
+    assert resolve_layout("auto", {"a": full.controllers["adaptive"]}, dataclasses.replace(solver, solver="rodas4")) == "lanes"
+    assert resolve_layout("vmap", full.controllers, solver) == "vmap"
+    assert hyriso_jax.sweep.resolved_layout(full) == "lanes"
+    with pytest.raises(ValueError, match=r"layout: expected one of \['auto', 'vmap', 'lanes'\], got 'rows'"):
+        hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(4),
+                                       cfg.run.solver, layout="rows")
+
+
 def assert_nested_close(a, b, path="summary", rtol=1e-12):
     """Equal JSON trees, numbers to rtol (chunks of 4 and 8 differ in the last bits of sums)."""
     if isinstance(a, dict):

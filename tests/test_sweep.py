@@ -473,11 +473,13 @@ def test_cli_refuses_a_different_seed_in_the_same_folder(cli_sweep, monkeypatch)
     ("lognormal-sigma", '[uncertainty]\nparams = { m1 = { dist = "lognormal", sigma = -0.1 } }\n', ("m1", "sigma")),
     ("unknown-key", '[uncertainty]\ndefault = { dist = "uniform_rel", rel = 0.2 }\nbogus = 1\n', ("bogus",)),
     ("not-toml", '[uncertainty\n', ("TOML",)),
+    ("layout", '[uncertainty]\ndefault = { dist = "uniform_rel", rel = 0.2 }\n',
+     ("layout", "'auto', 'vmap', 'lanes'", "'rows'"), 'layout = "rows"\n'),
 ], ids=lambda b: b[0])
 def test_cli_malformed_sweep_exits_2_and_writes_nothing(tmp_path, monkeypatch, bad):
-    _, tail, words = bad
+    _, tail, words, *head = bad
     p = tmp_path / "bad_sweep.toml"
-    p.write_text(f'name = "bad"\nrun = "{CIRCLE_RUN}"\n\n[controllers.adaptive]\nkind = "adaptive"\ntheta0 = 0.05\n\n' + tail)
+    p.write_text(f'name = "bad"\nrun = "{CIRCLE_RUN}"\n{"".join(head)}\n[controllers.adaptive]\nkind = "adaptive"\ntheta0 = 0.05\n\n' + tail)
     out = tmp_path / "out"
     monkeypatch.setenv("HYRISO_CACHE_DIR", "off")
     rc, _, stderr = _cli(["sweep", str(p), "--out", str(out), "--samples", "4", "--chunk", "4", "--no-progress"])

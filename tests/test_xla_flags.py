@@ -70,6 +70,27 @@ def test_flag_makes_xla_hoist_the_loop(flags, hoisted):
     assert out.stdout.strip().splitlines()[-1] == str(hoisted)
 
 
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_outside_loop_kernels_keeps_the_outer_loop_apart(wrapped):
+    """``jax.lax.map`` over a function with a while loop in it: without the wrapper XLA hoists
+    the map's own loop, the inner one included, into one kernel (no while loop left in the entry
+    computation); with it the map's loop stays a while loop of the entry computation and only
+    the inner loop becomes a kernel."""
+    from hyriso_jax.xla_flags import outside_loop_kernels
+
+    def inner(x):
+        return jax.lax.while_loop(lambda c: c[0] < 10, lambda c: (c[0] + 1, c[1] * 1.01 + jnp.sin(c[1])), (0, x))[1]
+
+    f = jax.jit(lambda xs: jax.lax.map(lambda x: inner(outside_loop_kernels(x) if wrapped else x), xs))
+    xs = jnp.linspace(0.0, 1.0, 5)
+    txt = f.lower(xs).compile().as_text()
+    entry = txt[txt.index("ENTRY"):]
+    entry = entry[: entry.index("\n}")]
+    assert (" while(" in entry) == wrapped
+    assert "xla_cpu_small_call" in txt  # the inner loop is a kernel either way
+    np.testing.assert_allclose(f(xs), jnp.stack([inner(x) for x in xs]), rtol=1e-15)
+
+
 def test_cpu_compile_options_accepted():
     """On a CPU the entry points compile with ``CPU_COMPILER_OPTIONS``; this fails (the options
     come back empty, with a warning) if a jaxlib stops accepting them."""
