@@ -10,13 +10,17 @@ over all of them (see the README).
 Two layouts of a device's slice (``layout``): ``"vmap"``, the samples side by side in one
 vmapped solve (or consecutive vmapped sub-batches), each solve stepping until its slowest member
 is done; and ``"lanes"``, one sample after the other (``jax.lax.map`` over single trajectories),
-each solve a loop kernel of its own on a CPU.  ``"auto"`` takes lanes on a CPU when a controller
-runs on an implicit solver (``simulation.IMPLICIT_SOLVERS``, the robust loop's ESDIRK5), vmap
-otherwise.  Circle, 24 s, one process, alternating (2026-12-18): the robust batch of 64 ran at
-18–20 ms per sample in lanes against 38–42 ms as one vmap and 29–33 ms in sub-batches of 16,
-and compiled in 9.2–10.5 s against 11.8–11.9 s (no vmap to trace); the adaptive batch of 64
-ran at 6.4–6.9 ms per sample in lanes against 5.3–6.0 ms in sub-batches of 32 (4.4 ms in the
-128-wide sub-batches of B = 1024) and compiled in 6.2–6.5 s against 9.6–10.3 s.
+each solve a loop kernel of its own on a CPU.  ``"auto"`` (the default) is vmap on accelerators;
+on a CPU it is vmap for batches of at least ``_CPU_SUB_BATCH`` = 128 samples on explicit solvers
+and lanes otherwise: below that width, and on the implicit solvers (``IMPLICIT_SOLVERS``, the
+robust loop's ESDIRK5) at any width, vmap runs little or no faster per sample and takes longer to
+compile.  Circle, 24 s, one process, alternating, 2026-12-18: adaptive (Tsit5) 64 samples at
+6.4–6.9 ms per sample in lanes against 5.3–6.0 ms in vmapped sub-batches of 32, compiled in
+6.2–6.5 s against 9.6–10.3 s; 1024 in vmapped sub-batches of 128 at 4.4 ms; robust (ESDIRK5)
+1024 samples at 20.3 ms in lanes against 18.7–19.7 ms in vmapped sub-batches of 128, 64
+samples at 20–21 ms against 14–16 ms in sub-batches of 32, which took 14 s of XLA compile
+against 6.4–6.9 s.  The rule looks at the batch, not at the per-device slice, so that a sweep
+runs in the same layout on any number of devices.
 """
 
 from __future__ import annotations
@@ -151,9 +155,9 @@ def _sub_batch(width: int) -> int | None:
     return wide if wide is not None else _equal_parts(width, _LOOP_KERNEL_BATCH, 1)
 
 
-def resolve_layout(layout: str, controllers: Mapping[str, Controller], config: SolverConfig) -> str:
-    """``"vmap"`` or ``"lanes"``: ``layout`` itself, or what ``"auto"`` stands for (lanes on a CPU
-    when any of ``controllers`` runs on an implicit solver, vmap otherwise)."""
+def resolve_layout(layout: str, controllers: Mapping[str, Controller], config: SolverConfig, batch: int) -> str:
+    """``"vmap"`` or ``"lanes"``: ``layout`` itself, or what ``"auto"`` stands for with a batch of
+    ``batch`` samples (see the module docstring)."""
     if layout not in LAYOUTS:
         raise ValueError(f"layout: expected one of {list(LAYOUTS)}, got {layout!r}")
     if layout != "auto":
@@ -161,7 +165,7 @@ def resolve_layout(layout: str, controllers: Mapping[str, Controller], config: S
     if jax.default_backend() != "cpu":
         return "vmap"
     implicit = any(solver_for(config.solver, c.kind) in IMPLICIT_SOLVERS for c in controllers.values())
-    return "lanes" if implicit else "vmap"
+    return "lanes" if implicit or batch < _CPU_SUB_BATCH else "vmap"
 
 
 @filter_jit
@@ -200,10 +204,10 @@ def batch_metrics(
     (``simulate``) or a vmapped batch they agree to rounding, which the robust loop's Newton
     iterations amplify to about 1e-8 relative (a step or two more or fewer in 1 200).
     """
-    layout = resolve_layout(layout, controllers, config)
     n_devices = n_devices or len(jax.devices())
     check_seed(seed)
     idx_p, B = pad_indices(indices, n_devices)
+    layout = resolve_layout(layout, controllers, config, B)
     args = (jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config, n_devices,
             layout)
     out = _batch_sharded(*args) if programs is None else programs(_batch_sharded, *args)

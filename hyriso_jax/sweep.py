@@ -61,7 +61,7 @@ def resolved_layout(cfg: SweepConfig) -> str:
     """The layout the sweep's chunks run in (``"auto"`` resolved; see :mod:`hyriso_jax.batch`)."""
     from .batch import resolve_layout
 
-    return resolve_layout(cfg.layout, cfg.controllers, cfg.run.solver)
+    return resolve_layout(cfg.layout, cfg.controllers, cfg.run.solver, cfg.chunk)
 
 
 def resolved_solvers(cfg: SweepConfig) -> dict[str, str]:
@@ -103,10 +103,13 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
     if man_path.exists():
         old = json.loads(man_path.read_text())
         if old.get("fingerprint") != fp:
+            hint = ""
+            if "layout" not in old and manifest["layout"] == "lanes":
+                hint = " (it was begun before batch layouts existed, i.e. in vmap: --layout vmap resumes it)"
             raise SweepError(
                 f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
-                "or the solver that solver = \"auto\" or the layout that layout = \"auto\" stands for); "
-                "use another --out folder or delete this one"
+                "or the solver that solver = \"auto\" or the layout that layout = \"auto\" stands for)"
+                f"{hint}; use another --out folder or delete this one"
             )
     else:
         atomic_write_text(man_path, json.dumps(manifest, indent=2))

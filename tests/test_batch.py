@@ -44,8 +44,10 @@ B_SUB = 8  # the subprocess's chunk / batch size
 FLOAT_KEYS = ("rms_error", "final_error", "effort", "min_singular_value_J", "t_end", "theta_error_norm")
 
 
-def make_cfg(samples=N, chunk=B, seed=None):
-    cfg = hyriso_jax.config.load_sweep(SWEEP_TOML, samples=samples, chunk=chunk, seed=seed)
+def make_cfg(samples=N, chunk=B, seed=None, layout="vmap"):
+    """The sweep of this module: vmapped (``auto`` would run a chunk of 4 in lanes, which the
+    4-device subprocess and ``test_lanes_*`` run)."""
+    cfg = hyriso_jax.config.load_sweep(SWEEP_TOML, samples=samples, chunk=chunk, seed=seed, layout=layout)
     cfg.run = hyriso_jax.runner.with_horizon(cfg.run, HORIZON, N_SAVE)
     cfg.controllers = {"adaptive": cfg.controllers["adaptive"]}
     return cfg
@@ -288,7 +290,7 @@ def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
     assert [_sub_batch(w) for w in (2, 3, 4, 6, 8, 10, 9)] == [None, None, None, 3, 4, 2, 3]
     monkeypatch.setattr(hyriso_jax.batch, "_LOOP_KERNEL_BATCH", 1)
     sub = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(12),
-                                         cfg.run.solver, n_devices=1)
+                                         cfg.run.solver, n_devices=1, layout="vmap")
     sub = {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(sub).items()}
     assert_same_results(sub, sweep16["r"], _result_keys(sweep16["r"]), rows_b=slice(0, 12))
     with pytest.raises(ValueError, match="sub_batch: 5 does not divide"):
@@ -312,22 +314,28 @@ def test_lanes_equal_one_vmap_and_do_not_depend_on_the_order(cfg, sweep16):
 
 
 def test_layout_auto_and_bad_layout(cfg):
-    """``auto`` is lanes on a CPU when a controller runs on an implicit solver (the robust loop's
-    ESDIRK5 under ``solver = "auto"``), vmap otherwise; an unknown layout is named with the
-    allowed ones before anything is traced."""
+    """``auto`` on a CPU: lanes when a controller runs on an implicit solver (the robust loop's
+    ESDIRK5 under ``solver = "auto"``) or the batch is narrower than ``_CPU_SUB_BATCH``, vmap
+    otherwise; an unknown layout is named with the allowed ones before anything is traced."""
     import dataclasses
 
     from hyriso_jax.batch import resolve_layout
 
-    full = hyriso_jax.config.load_sweep(SWEEP_TOML)  # adaptive and robust
-    solver = full.run.solver
-    assert solver.solver == "auto"
-    assert resolve_layout("auto", full.controllers, solver) == "lanes"
-    assert resolve_layout("auto", {"a": full.controllers["adaptive"]}, solver) == "vmap"
-    assert resolve_layout("auto", full.controllers, dataclasses.replace(solver, solver="tsit5")) == "vmap"
-    assert resolve_layout("auto", {"a": full.controllers["adaptive"]}, dataclasses.replace(solver, solver="rodas4")) == "lanes"
-    assert resolve_layout("vmap", full.controllers, solver) == "vmap"
+    from hyriso_jax.batch import _CPU_SUB_BATCH as wide
+
+    full = hyriso_jax.config.load_sweep(SWEEP_TOML, chunk=wide)  # adaptive and robust
+    solver, adaptive = full.run.solver, {"a": full.controllers["adaptive"]}
+    assert solver.solver == "auto" and full.layout == "auto"
+    assert resolve_layout("auto", full.controllers, solver, wide) == "lanes"
+    assert resolve_layout("auto", adaptive, solver, wide) == "vmap"
+    assert resolve_layout("auto", adaptive, solver, wide - 1) == "lanes"
+    assert resolve_layout("auto", full.controllers, dataclasses.replace(solver, solver="tsit5"), wide) == "vmap"
+    assert resolve_layout("auto", adaptive, dataclasses.replace(solver, solver="rodas4"), wide) == "lanes"
+    assert resolve_layout("vmap", full.controllers, solver, 4) == "vmap"
+    assert resolve_layout("lanes", adaptive, solver, 1024) == "lanes"
     assert hyriso_jax.sweep.resolved_layout(full) == "lanes"
+    full.controllers = adaptive
+    assert hyriso_jax.sweep.resolved_layout(full) == "vmap"
     with pytest.raises(ValueError, match=r"layout: expected one of \['auto', 'vmap', 'lanes'\], got 'rows'"):
         hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(4),
                                        cfg.run.solver, layout="rows")

@@ -288,6 +288,33 @@ def test_changed_meaning_of_auto_solver_refused(tmp_path, monkeypatch):
     assert run_sweep(named, d_named, progress=False, max_chunks=0)["complete"] is False  # accepted
 
 
+def test_layout_in_the_fingerprint(tmp_path):
+    """Lanes and vmap agree only to rounding, so a folder begun in one layout refuses the other;
+    ``auto`` and the layout it stands for are the same sweep; a folder from before layouts
+    (vmap, no layout in its manifest) is refused in lanes with the hint to resume it in vmap."""
+    cfg = lambda layout: _with_layout(make_cfg(), layout)  # noqa: E731
+    d = tmp_path / "out"
+    run_sweep(cfg("auto"), d, progress=False, max_chunks=0)
+    assert json.loads((d / "manifest.json").read_text())["layout"] == "lanes"  # chunk 4 on a CPU
+    assert run_sweep(cfg("lanes"), d, progress=False, max_chunks=0)["complete"] is False  # the same sweep
+    with pytest.raises(SweepError, match="different sweep") as exc:
+        run_sweep(cfg("vmap"), d, progress=False, max_chunks=0)
+    assert "--layout vmap" not in str(exc.value)
+    old = tmp_path / "old"
+    run_sweep(cfg("vmap"), old, progress=False, max_chunks=0)
+    man = json.loads((old / "manifest.json").read_text())
+    del man["layout"]  # as written before layouts existed
+    (old / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(SweepError, match="--layout vmap resumes it"):
+        run_sweep(cfg("auto"), old, progress=False, max_chunks=0)
+    assert run_sweep(cfg("vmap"), old, progress=False, max_chunks=0)["complete"] is False
+
+
+def _with_layout(cfg, layout):
+    cfg.layout = layout
+    return cfg
+
+
 # ---------------------------------------------------------------------------------------------
 # the command line, a two-controller sweep, summary.json and report.md
 # ---------------------------------------------------------------------------------------------
