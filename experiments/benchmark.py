@@ -210,7 +210,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
                 walls.append(time.perf_counter() - t0)
             wall = min(walls)
             steps = np.asarray(res[kind]["n_steps"])
-            rows.append({"B": B, "compile_plus_first_s": first, "wall_s": wall, "walls_s": walls, "per_sample_s": wall / B,
+            rows.append({"B": B, "layout": resolve_layout(layout, ctrls, rc.solver, B), "compile_plus_first_s": first, "wall_s": wall, "walls_s": walls, "per_sample_s": wall / B,
                          "samples_per_s": B / wall, "max_steps": int(steps.max()), "mean_steps": float(steps.mean()),
                          "failed": int((np.asarray(res[kind]["status"]) != 0).sum())})
             print(f"  {kind} B={B:5d}: {wall:8.2f}s  {B / wall:8.2f} samples/s  steps mean {steps.mean():.0f} max {steps.max()}", flush=True)
@@ -246,7 +246,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
             row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
         out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per, "lsoda_repeat": scipy_repeat,
                      "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": hj.solver_for(rc.solver.solver, kind),
-                     "layout": resolve_layout(layout, ctrls, rc.solver),
+                     "layout": layout,
                      "rtol": rc.solver.rtol, "atol": rc.solver.atol}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
         _release_compiled()
@@ -404,12 +404,14 @@ def write_markdown(path: Path, res: dict) -> None:
             n_rep = len(b["rows"][0].get("walls_s", [0])) if b["rows"] else 1
             L += [f"## Batch: circle, {kind} ({b['solver']}, layout {b.get('layout', 'vmap')}, rtol {b['rtol']:g}, atol {b['atol']:g}, "
                   f"{b['horizon_s']:g} s)", "",
+                  "Layout: `auto` is lanes on a CPU below B = 128 and for the implicit solvers, vmap otherwise (`hyriso_jax.batch`).", "",
                   f"wall: the fastest of {n_rep} timed call(s) of the same samples.", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
                   f"(the median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each; tip agreement with the "
                   f"JAX solve: {', '.join(f'{x:.1e}' for x in b['lsoda_tip_difference_m'])} m).", "",
-                  "| B | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile + 0.1 s run [s] |", "|---|---|---|---|---|---|---|---|"]
-            L += [f"| {r['B']} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
+                  "| B | layout | wall [s] | samples/s | s/sample | × vs LSODA | × vs Python loop | mean/max steps | compile + 0.1 s run [s] |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+            L += [f"| {r['B']} | {r.get('layout', 'vmap')} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
                   f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
             L.append("")
     if "tuning" in res:
@@ -449,9 +451,9 @@ def main(argv=None):
                    help="B for the 'robust:solver' entries, e.g. 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the "
                         "24 s circle); 'adaptive:solver' entries (e.g. 'adaptive:adams') take --batch-sizes")
     p.add_argument("--horizon", type=float, default=24.0)
-    p.add_argument("--controllers", default="adaptive,adaptive@lanes,robust,robust@vmap,adaptive:adams,robust:tsit5",
+    p.add_argument("--controllers", default="adaptive,adaptive@vmap,adaptive@lanes,robust,robust@vmap,adaptive:adams,robust:tsit5",
                    help="controller kinds of the batch section; 'kind:solver' overrides the config's solver, "
-                        "'kind@layout' the batch layout (vmap or lanes; default auto: lanes for the implicit solvers on a CPU)")
+                        "'kind@layout' the batch layout (vmap or lanes; default auto, see hyriso_jax.batch)")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
