@@ -208,7 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=int, help="seed (overrides the config)")
     sw.add_argument("--layout", choices=("auto", "vmap", "lanes"),
                     help="samples side by side in vmapped solves, or one at a time per device (default: the "
-                         "config's, else auto: lanes on a CPU when a controller runs on an implicit solver)")
+                         "config's, else auto: on a CPU lanes below chunk 128 and when a controller runs on an "
+                         "implicit solver, vmap otherwise)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
     rs = sub.add_parser("run-sample", help="re-run one sample of a sweep alone (all its controllers)")
