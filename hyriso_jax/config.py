@@ -494,9 +494,7 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
     layout = layout if layout is not None else data.get("layout", "auto")
     if layout not in LAYOUTS:
         raise ConfigError(f"{src}: layout: expected one of {list(LAYOUTS)}, got {layout!r}")
-    raw = dict(data, samples=samples, chunk=chunk, seed=seed, run=str(run.source))
-    if layout != "auto":  # (so that the configs of earlier sweeps keep their fingerprints)
-        raw["layout"] = layout
+    raw = dict(data, samples=samples, chunk=chunk, seed=seed, layout=layout, run=str(run.source))
     return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw, layout)
 
 

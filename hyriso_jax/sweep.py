@@ -105,7 +105,8 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
         if old.get("fingerprint") != fp:
             hint = ""
             if "layout" not in old and manifest["layout"] == "lanes":
-                hint = " (it was begun before batch layouts existed, i.e. in vmap: --layout vmap resumes it)"
+                hint = (" (it was begun before batch layouts existed, i.e. in vmap: if nothing else changed, "
+                        "--layout vmap resumes it)")
             raise SweepError(
                 f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
                 "or the solver that solver = \"auto\" or the layout that layout = \"auto\" stands for)"
