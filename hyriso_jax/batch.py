@@ -12,9 +12,10 @@ vmapped solve (or consecutive vmapped sub-batches), each solve stepping until it
 is done; and ``"lanes"``, one sample after the other (``jax.lax.map`` over single trajectories),
 each solve a loop kernel of its own on a CPU.  ``"auto"`` (the default) is vmap on accelerators;
 on a CPU it is vmap for batches of at least ``_CPU_SUB_BATCH`` = 128 samples on explicit solvers
-and lanes otherwise: below that width, and on the implicit solvers (``IMPLICIT_SOLVERS``, the
-robust loop's ESDIRK5) at any width, vmap runs little or no faster per sample and takes longer to
-compile.  Circle, 24 s, one process, alternating, 2026-12-18: adaptive (Tsit5) 64 samples at
+and lanes otherwise (all controllers of the batch then run in lanes): below that width vmap runs
+little or no faster per sample on Tsit5 and takes longer to compile, and on the implicit solvers
+(``IMPLICIT_SOLVERS``, the robust loop's ESDIRK5) vmap is up to 1.5× faster per sample but compiles
+for twice as long (11–19 s against 7–9 s), so lanes favour a short start.  Circle, 24 s, one process, alternating, 2026-12-18: adaptive (Tsit5) 64 samples at
 6.4–6.9 ms per sample in lanes against 5.3–6.0 ms in vmapped sub-batches of 32, compiled in
 6.2–6.5 s against 9.6–10.3 s; 1024 in vmapped sub-batches of 128 at 4.4 ms; robust (ESDIRK5)
 1024 samples at 20.3 ms in lanes against 18.7–19.7 ms in vmapped sub-batches of 128, 64
