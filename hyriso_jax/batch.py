@@ -175,8 +175,9 @@ def _batch_sharded(indices, seed, nominal, controllers, model, config, n_devices
         seed_, nominal_, controllers_, model_ = ops
         return _one_sample(i, seed_, nominal_, controllers_, model_, config)
 
-    sub = _sub_batch(indices.shape[0] // n_devices)
-    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices, sub, lanes=layout == "lanes")
+    lanes = layout == "lanes"
+    sub = None if lanes else _sub_batch(indices.shape[0] // n_devices)
+    return sharded_vmap(one, indices, (seed, nominal, controllers, model), n_devices, sub, lanes=lanes)
 
 
 def batch_metrics(

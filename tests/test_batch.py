@@ -319,9 +319,7 @@ def test_layout_auto_and_bad_layout(cfg):
     otherwise; an unknown layout is named with the allowed ones before anything is traced."""
     import dataclasses
 
-    from hyriso_jax.batch import resolve_layout
-
-    from hyriso_jax.batch import _CPU_SUB_BATCH as wide
+    from hyriso_jax.batch import _CPU_SUB_BATCH as wide, resolve_layout
 
     full = hyriso_jax.config.load_sweep(SWEEP_TOML, chunk=wide)  # adaptive and robust
     solver, adaptive = full.run.solver, {"a": full.controllers["adaptive"]}
