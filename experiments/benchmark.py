@@ -50,7 +50,8 @@ import numpy as np  # noqa: E402
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax import config as hconfig  # noqa: E402
 from hyriso_jax.batch import batch_metrics, resolve_layout  # noqa: E402
-from hyriso_jax.runner import with_horizon  # noqa: E402
+from hyriso_jax.runner import RunConfig, solver_name, with_horizon  # noqa: E402
+from hyriso_jax.simulation import resolve_solver  # noqa: E402
 from hyriso_jax.uncertainty import make_uncertainty, sample_key  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,12 +93,12 @@ def bench_model(quick: bool) -> list[dict]:
         "forward dynamics": (lambda r, q, qd, v, a: dyn.forward_dynamics(r, q, qd, v)),
     }
     rows = []
-    from hyriso_jax.simulation import _state0, vector_field
+    from hyriso_jax.simulation import initial_state, vector_field
 
     for kind in ("adaptive", "robust"):  # the closed loop on 1024 states of 1024 perturbed plants
         sc = hconfig.load_run(ROOT / "configs" / "paper" / f"circle_{kind}.toml").scenario
         arrays, static = eqx.partition(sc, eqx.is_array)
-        y = _state0(sc)
+        y = initial_state(sc)
 
         def rhs(r, q, qd, v, a, arrays=arrays, static=static, y=y):
             sc_ = eqx.combine(jax.tree.map(lambda x: x * (1.0 + 0.01 * q[0]), arrays), static)
@@ -121,6 +122,14 @@ def bench_model(quick: bool) -> list[dict]:
     return rows
 
 
+def _with_solver(config, name: str, **settings):
+    """``config`` with the solver named ``name`` (the TOML names, ``hyriso_jax.config.SOLVERS``)."""
+    fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    fields.update(settings)
+    fields.pop("solver")
+    return hconfig.solver_config(name, **fields)
+
+
 def _circle_run(kind: str, horizon: float):
     rc = hconfig.load_run(ROOT / "configs" / "paper" / f"circle_{kind}.toml")
     n_save = int(round(horizon * 10)) + 1  # the metrics need only a coarse grid
@@ -131,10 +140,10 @@ def _flat_rhs(rc):
     """The closed loop as a NumPy-callable (t, y) -> dy for SciPy, jitted, plus its Jacobian."""
     from jax.flatten_util import ravel_pytree
 
-    from hyriso_jax.simulation import _state0, vector_field
+    from hyriso_jax.simulation import initial_state, vector_field
 
     sc = rc.scenario
-    y0, unravel = ravel_pytree(_state0(sc))
+    y0, unravel = ravel_pytree(initial_state(sc))
 
     def f(t, y):
         return ravel_pytree(vector_field(t, unravel(y), sc))[0]
@@ -191,7 +200,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         layout = layout or "auto"
         rc = _circle_run(kind, horizon)
         if solver:
-            rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, solver=solver), rc.source)
+            rc = RunConfig(rc.name, rc.scenario, _with_solver(rc.solver, solver), rc.source)
         robot = rc.scenario.plant
         model = make_uncertainty(robot, default={"dist": "uniform_rel", "rel": 0.2})
         ctrls = {kind: rc.scenario.controller}
@@ -222,14 +231,14 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
             loop_times = []
             for i in range(loop_n):
                 sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
-                r = execute(hconfig.RunConfig("loop", sc, rc.solver, "bench"))
+                r = execute(RunConfig("loop", sc, rc.solver, "bench"))
                 loop_times.append(r.wall_s)
             loop_per = float(np.median(loop_times[1:] if len(loop_times) > 1 else loop_times))
             # SciPy LSODA on the same samples
             scipy_times, agree = [], []
             for i in range(scipy_n):
                 sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
-                rci = hconfig.RunConfig("scipy", sc, rc.solver, "bench")
+                rci = RunConfig("scipy", sc, rc.solver, "bench")
                 wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol, scipy_repeat)
                 scipy_times.append(wall)
                 tr = hj_simulate(rci)
@@ -245,7 +254,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
             row["speedup_vs_lsoda"] = scipy_per / row["per_sample_s"]
             row["speedup_vs_python_loop"] = loop_per / row["per_sample_s"]
         out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per, "lsoda_repeat": scipy_repeat,
-                     "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": hj.solver_for(rc.solver.solver, kind),
+                     "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": solver_name(resolve_solver(rc.solver, rc.scenario.controller)),
                      "layout": layout,
                      "rtol": rc.solver.rtol, "atol": rc.solver.atol}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
@@ -304,14 +313,14 @@ def bench_solvers(quick: bool, horizon: float) -> list[dict]:
     rows = []
     for kind in ("adaptive", "robust"):
         rc = _circle_run(kind, horizon)
-        rc = hconfig.RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, n_save=int(horizon * 100) + 1), rc.source)
-        ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
+        rc = RunConfig(rc.name, rc.scenario, dataclasses.replace(rc.solver, n_save=int(horizon * 100) + 1), rc.source)
+        ref = simulate(rc.scenario, _with_solver(rc.solver, "dopri8", rtol=1e-11, atol=1e-13, max_steps=4_000_000))
         cands = [("adams", 1e-6, 1e-8), ("tsit5", 1e-6, 1e-8), ("esdirk5", 1e-6, 1e-8)]
         if not quick:
             cands += [("diffrax_tsit5", 1e-6, 1e-8), ("dopri5", 1e-6, 1e-8), ("rodas4", 1e-5, 1e-7), ("rodas4", 1e-6, 1e-8), ("rodas4", 1e-4, 1e-6),
                       ("kvaerno5", 1e-6, 1e-8), ("esdirk5", 1e-5, 1e-7)]
         for solver, rtol, atol in cands:
-            cfg = dataclasses.replace(rc.solver, solver=solver, rtol=rtol, atol=atol, max_steps=400_000)
+            cfg = _with_solver(rc.solver, solver, rtol=rtol, atol=atol, max_steps=400_000)
             tr = jax.block_until_ready(simulate(rc.scenario, cfg))
             wall = _time(lambda: simulate(rc.scenario, cfg), repeat=2 if not quick else 1)
             dev = float(np.nanmax(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1)))
@@ -404,7 +413,7 @@ def write_markdown(path: Path, res: dict) -> None:
             n_rep = len(b["rows"][0].get("walls_s", [0])) if b["rows"] else 1
             L += [f"## Batch: circle, {kind} ({b['solver']}, layout {b.get('layout', 'vmap')}, rtol {b['rtol']:g}, atol {b['atol']:g}, "
                   f"{b['horizon_s']:g} s)", "",
-                  "Layout: `auto` is lanes on a CPU below B = 128 and for the implicit solvers, vmap otherwise (`hyriso_jax.batch`).", "",
+                  "Layout: `auto` is sequential on a CPU below B = 128 and for the implicit solvers, vmap otherwise (`hyriso_jax.batch`).", "",
                   f"wall: the fastest of {n_rep} timed call(s) of the same samples.", "",
                   f"Python loop of single solves: {b['python_loop_per_sample_s']:.3f} s/sample; SciPy LSODA: {b['lsoda_per_sample_s']:.3f} s/sample "
                   f"(the median over samples of the fastest of {b.get('lsoda_repeat', 1)} solves each; tip agreement with the "
@@ -451,9 +460,9 @@ def main(argv=None):
                    help="B for the 'robust:solver' entries, e.g. 'robust:tsit5' (the robust loop on Tsit5, ~30 k steps for the "
                         "24 s circle); 'adaptive:solver' entries (e.g. 'adaptive:adams') take --batch-sizes")
     p.add_argument("--horizon", type=float, default=24.0)
-    p.add_argument("--controllers", default="adaptive,adaptive@vmap,adaptive@lanes,robust,robust@vmap,adaptive:adams,robust:tsit5",
+    p.add_argument("--controllers", default="adaptive,adaptive@vmap,adaptive@sequential,robust,robust@vmap,adaptive:adams,robust:tsit5",
                    help="controller kinds of the batch section; 'kind:solver' overrides the config's solver, "
-                        "'kind@layout' the batch layout (vmap or lanes; default auto, see hyriso_jax.batch)")
+                        "'kind@layout' the batch layout (vmap or sequential; default auto, see hyriso_jax.batch)")
     p.add_argument("--loop-samples", type=int, default=4)
     p.add_argument("--scipy-samples", type=int, default=2)
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")

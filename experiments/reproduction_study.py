@@ -57,7 +57,7 @@ class Part:
 
 
 def parse_args(argv):
-    from hyriso_jax.simulation import SOLVERS
+    from hyriso_jax.config import SOLVERS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder (default reproduction/)")
@@ -75,6 +75,8 @@ def parse_args(argv):
     ap.add_argument("--ablation-horizon", type=float, default=None)
     ap.add_argument("--configs", type=Path, default=None, help="paper run configs (default configs/paper)")
     ap.add_argument("--fresh", action="store_true", help="delete OUT/sweeps first (otherwise finished chunks are reused)")
+    ap.add_argument("--upgrade", action="store_true",
+                    help="reuse sweep folders begun by an earlier version whose manifests record the same parts")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     q = a.quick
@@ -148,7 +150,9 @@ def sweep_config(part: Part, runs, a):
     import jax.numpy as jnp
 
     from hyriso_jax import study
-    from hyriso_jax.config import RunConfig, SweepConfig
+    from hyriso_jax.config import SOLVERS
+    from hyriso_jax.runner import RunConfig
+    from hyriso_jax.sweep import SweepConfig
     from hyriso_jax.parameters import theta
     from hyriso_jax.uncertainty import make_uncertainty
 
@@ -170,7 +174,9 @@ def sweep_config(part: Part, runs, a):
     # one n_save per family: one compile per structure; one solver for both controllers unless
     # --solver auto (the committed N = 1000 study ran both on Tsit5, with the runaway event at
     # the then default ‖q̇‖ > 1 000; both are kept, so that its sweeps stay valid)
-    solver = dataclasses.replace(solver, n_save=n_save, solver=a.solver, qd_stop=1e3)
+    make = SOLVERS[a.solver]
+    solver = dataclasses.replace(solver, n_save=n_save, solver=None if make is None else make(solver.rtol, solver.atol),
+                                 qd_stop=1e3)
     sc = dataclasses.replace(sc, t1=jnp.asarray(part.horizon, sc.t1.dtype))
     robot = sc.plant
     ctrls = study.study_controllers(robot, **({"feedforward": False} if fam == "circle_ff" else {}))
@@ -307,7 +313,7 @@ def _stability(printed, ahat):
     def one(x):
         st = np.asarray(x["status"])
         fin = np.asarray(x["final_error"], float)
-        late = np.asarray(x["rms_error_after_4s"], float)
+        late = np.asarray(x["rms_error_after_transient"], float)
         if not np.isfinite(late).any():  # horizon within the transient (quick mode)
             late = np.asarray(x["rms_error"], float)
         grow = (st == 0) & np.isfinite(late) & ((fin > 10 * late) | (late > 0.1))
@@ -644,14 +650,14 @@ def main(argv=None) -> int:
     from hyriso_jax.paper import load_paper_runs
     from hyriso_jax.parameters import theta
     from hyriso_jax.runner import atomic_write_text, to_jsonable
-    from hyriso_jax.controllers import paper_controller
+    from hyriso_jax.controllers import RobustController
     from hyriso_jax.study import table_from_results
     from hyriso_jax.sweep import load_results, run_sweep
 
     t0 = time.perf_counter()
     runs = load_paper_runs(a.configs)  # validated before any output is written
     robot = runs["circle_adaptive"].scenario.plant
-    b = float(np.linalg.norm(np.asarray(paper_controller("robust", robot).theta0 - theta(robot))))
+    b = float(np.linalg.norm(np.asarray(RobustController(robot).theta0 - theta(robot))))
     if abs(b - NOMINAL_BOUND) > 1e-3:
         raise SystemExit(f"the nominal bound ‖Θ₀ − Θ₂‖ = {b:.4f} differs from {NOMINAL_BOUND} (changed configs?)")
     plan = build_plan(a)
@@ -665,7 +671,7 @@ def main(argv=None) -> int:
         if not a.no_progress:
             print(f"[{k + 1}/{len(cfgs)}] {cfg.name}: {cfg.samples} plants, {float(cfg.run.scenario.t1):g} s", flush=True)
         summary = run_sweep(cfg, out / "sweeps" / cfg.name, progress=not a.no_progress, report=False,
-                            programs=programs)
+                            programs=programs, upgrade=a.upgrade)
         compute += float(summary.get("wall_s", 0.0))
         T[cfg.name] = table_from_results(load_results(out / "sweeps" / cfg.name), list(cfg.controllers))
     res = analyse(T, a, runs)

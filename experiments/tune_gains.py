@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from hyriso_jax.cli import _setup_jax
-    from hyriso_jax.config import load_tune
+    from hyriso_jax.config import gains_toml, load_tune
     from hyriso_jax.runner import atomic_write_text, to_jsonable
     from hyriso_jax.tune import run_tuning
 
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     results = {}
     for j, cfg in cfgs.items():
-        results[j] = run_tuning(cfg, args.out / j, steps=args.steps, progress=not args.no_progress)
+        results[j] = run_tuning(cfg, args.out / j, steps=args.steps, progress=not args.no_progress, write_gains=gains_toml)
         print(f"{j}: loss {results[j]['initial_loss']:.4g} -> {results[j]['best_loss']:.4g}", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "SUMMARY.md", summary_markdown(results, time.perf_counter() - t0))

@@ -44,19 +44,39 @@ from .dynamics import (
     stiffness_matrix,
 )
 from .parameters import regressor, theta, theta_names
-from .references import Circle, Reference, SetPoint, Waypoints, paper_circle, paper_lines
-from .subtasks import JointLimits, ObstacleAvoidance, Subtask
-from .disturbances import ForceFunction, StepForce, TipForce
-from .controllers import KINDS, Controller, make_controller, paper_controller
-from .simulation import SOLVERS, STATUS, Scenario, SolverConfig, Trajectory, simulate, solver_for
+from .references import AbstractReference, Circle, SetPoint, Waypoints, paper_circle, paper_lines
+from .subtasks import AbstractSubtask, JointCentring, JointLimits, ObstacleAvoidance
+from .disturbances import AbstractDisturbance, AbstractTipForce, ForceFunction, StepForce
+from .controllers import (
+    AbstractController,
+    AbstractPassivityController,
+    AdaptiveController,
+    ControlInputs,
+    ExactController,
+    NominalController,
+    ReferenceSignals,
+    RobustController,
+)
+from .simulation import (
+    STATUS,
+    AbstractRunningCost,
+    LoopTerms,
+    Scenario,
+    SolverConfig,
+    Trajectory,
+    resolve_solver,
+    simulate,
+    solve,
+)
 from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
 from .metrics import run_metrics
 from .uncertainty import UncertaintyModel, make_uncertainty, sample_key
+from .runner import RunConfig
 from .batch import batch_metrics
 from .programs import ProgramCache
-from .sweep import run_sweep
+from .sweep import SweepConfig, run_sweep
 from .tune import GainSpec, Objective, OptimizerConfig, loss_and_grad, make_objective, make_problem, run_tuning
-from .config import ConfigError, load_robot, load_run, load_sweep, load_tune
+from .config import ConfigError, load_robot, load_run, load_sweep, load_tune, solver_config
 from .xla_flags import enable_cpu_loop_kernels
 
 __version__ = "0.1.0"

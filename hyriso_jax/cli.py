@@ -103,7 +103,7 @@ def _cmd_run(args) -> int:
     paths = save_run(out, res, rc.scenario)
     m = res.metrics
     print(f"{rc.name}: status {m['status_name']}, rms error {m['rms_error']:.4g} m, "
-          f"after 4 s {m['rms_error_after_4s']:.4g} m, steps {m['n_steps']}, {res.wall_s:.1f} s")
+          f"after the transient {m['rms_error_after_transient']:.4g} m, steps {m['n_steps']}, {res.wall_s:.1f} s")
     print(f"wrote {paths['summary'].parent}/")
     return 0 if m["status"] == 0 else 1
 
@@ -124,7 +124,8 @@ def _cmd_sweep(args) -> int:
 
     cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed, layout=args.layout)
     try:
-        summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress, programs=_program_cache())
+        summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress, programs=_program_cache(),
+                            upgrade=args.upgrade)
     except SweepError as exc:
         print(f"hyriso: error: {exc}", file=sys.stderr)
         return 2
@@ -142,8 +143,8 @@ def _cmd_run_sample(args) -> int:
     """Re-run sample INDEX of a sweep alone (e.g. a failed one), with every controller."""
     import equinox as eqx
 
-    from .config import RunConfig, load_sweep
-    from .runner import execute, save_run
+    from .config import load_sweep
+    from .runner import RunConfig, execute, save_run
     from .uncertainty import sample_key
 
     cfg = load_sweep(args.config, seed=args.seed)
@@ -158,14 +159,15 @@ def _cmd_run_sample(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from .config import load_tune
+    from .config import gains_toml, load_tune
     from .tune import TuneError, run_tuning
 
     cfg = load_tune(args.config)  # validated before anything is computed or written
     if args.steps is not None and args.steps < 1:
         raise SystemExit("hyriso tune: error: --steps must be >= 1")
     try:
-        summary = run_tuning(cfg, Path(args.out), steps=args.steps, progress=not args.no_progress, evaluate=not args.no_eval)
+        summary = run_tuning(cfg, Path(args.out), steps=args.steps, progress=not args.no_progress, evaluate=not args.no_eval,
+                             write_gains=gains_toml)
     except TuneError as exc:
         print(f"hyriso: error: {exc}", file=sys.stderr)
         return 2
@@ -206,10 +208,12 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--samples", type=int, help="number of samples N (overrides the config)")
     sw.add_argument("--chunk", type=int, help="chunk size B (overrides the config)")
     sw.add_argument("--seed", type=int, help="seed (overrides the config)")
-    sw.add_argument("--layout", choices=("auto", "vmap", "lanes"),
-                    help="samples side by side in vmapped solves, or one at a time per device (default: the "
-                         "config's, else auto: on a CPU lanes below chunk 128 and when a controller runs on an "
-                         "implicit solver, vmap otherwise)")
+    sw.add_argument("--layout", choices=("auto", "vmap", "sequential", "lanes"),
+                    help="samples side by side in vmapped solves, or one after the other on each device (default: "
+                         "the config's, else auto: on a CPU sequential below chunk 128 and when a controller runs on "
+                         "an implicit solver, vmap otherwise; 'lanes' is the old name of 'sequential')")
+    sw.add_argument("--upgrade", action="store_true",
+                    help="resume a folder begun by an earlier version whose manifest records this same sweep")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
     rs = sub.add_parser("run-sample", help="re-run one sample of a sweep alone (all its controllers)")

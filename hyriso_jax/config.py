@@ -6,26 +6,32 @@ raised before anything is computed.
 
 from __future__ import annotations
 
-import tomllib
+import ast
+import dataclasses
+import math
+import warnings
 from pathlib import Path
 from typing import Any, Mapping
 
-from .robot import LinkSpec, Robot, RobotError, builtin_robot, make_robot, BUILTIN_ROBOTS
+import diffrax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
 
-
-class ConfigError(ValueError):
-    """A configuration file is malformed: the message names the file and the field."""
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such file")
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+from . import references as R
+from .controllers import AdaptiveController, ExactController, NominalController, RobustController
+from .disturbances import ENTRIES, StepForce
+from .parameters import theta
+from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, make_robot
+from .runner import RunConfig, with_horizon
+from .sweep import SweepConfig
+from .simulation import Scenario, SolverConfig
+from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
+from .subtasks import JointLimits, ObstacleAvoidance
+from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
+from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
+from .batch import LAYOUTS
+from .uncertainty import UncertaintyError, make_uncertainty
 
 
 def _check_keys(where: str, table: Mapping[str, Any], allowed: set[str], required: set[str] = frozenset()):
@@ -90,11 +96,6 @@ def load_robot(path_or_name: str | Path) -> Robot:
 # Run configurations (scenario + solver)
 # ---------------------------------------------------------------------------------------------
 
-import ast as _ast
-import math as _math
-
-import numpy as _np
-
 
 def _number(where: str, value) -> float:
     """A number, or a string arithmetic expression in numbers and ``pi`` (e.g. ``"-pi/16"``)."""
@@ -104,7 +105,7 @@ def _number(where: str, value) -> float:
         return float(value)
     if isinstance(value, str):
         try:
-            node = _ast.parse(value, mode="eval").body
+            node = ast.parse(value, mode="eval").body
             return float(_eval_expr(node))
         except (SyntaxError, ValueError, ZeroDivisionError):
             pass
@@ -112,23 +113,23 @@ def _number(where: str, value) -> float:
 
 
 def _eval_expr(node):
-    if isinstance(node, _ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
         return node.value
-    if isinstance(node, _ast.Name) and node.id in ("pi", "inf"):
-        return _math.pi if node.id == "pi" else _math.inf
-    if isinstance(node, _ast.UnaryOp) and isinstance(node.op, (_ast.USub, _ast.UAdd)):
+    if isinstance(node, ast.Name) and node.id in ("pi", "inf"):
+        return math.pi if node.id == "pi" else math.inf
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
         v = _eval_expr(node.operand)
-        return -v if isinstance(node.op, _ast.USub) else v
-    if isinstance(node, _ast.BinOp) and isinstance(node.op, (_ast.Add, _ast.Sub, _ast.Mult, _ast.Div, _ast.Pow)):
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)):
         a, b = _eval_expr(node.left), _eval_expr(node.right)
-        return {_ast.Add: a + b, _ast.Sub: a - b, _ast.Mult: a * b, _ast.Div: a / b if b else _math.nan, _ast.Pow: a**b}[type(node.op)]
+        return {ast.Add: a + b, ast.Sub: a - b, ast.Mult: a * b, ast.Div: a / b if b else math.nan, ast.Pow: a**b}[type(node.op)]
     raise ValueError("unsupported expression")
 
 
-def _vector(where: str, value, n: int | None = None) -> _np.ndarray:
+def _vector(where: str, value, n: int | None = None) -> np.ndarray:
     if not isinstance(value, list):
         raise ConfigError(f"{where}: expected an array of numbers, got {value!r}")
-    out = _np.array([_number(f"{where}[{i}]", v) for i, v in enumerate(value)])
+    out = np.array([_number(f"{where}[{i}]", v) for i, v in enumerate(value)])
     if n is not None and out.shape != (n,):
         raise ConfigError(f"{where}: expected {n} numbers, got {len(value)}")
     return out
@@ -138,34 +139,18 @@ def _scalar_or_vector(where: str, value):
     return _vector(where, value) if isinstance(value, list) else _number(where, value)
 
 
-def _positive(where: str, x):
-    arr = _np.asarray(x, dtype=float)
-    if _np.any(arr <= 0):
-        raise ConfigError(f"{where}: must be > 0, got {arr.tolist()}")
+def _finite(where: str, x):
+    arr = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{where}: must be finite, got {arr.tolist()}")
     return x
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def read_run_toml(path: str | Path) -> dict[str, Any]:
-    """Read a run config, resolving ``base = "other.toml"`` (relative to the file) by deep merge."""
-    path = Path(path)
-    data = read_toml(path)
-    seen = {path.resolve()}
-    current = path  # each base is relative to the file that names it
-    while "base" in data:
-        base_path = (current.parent / data.pop("base")).resolve()
-        if base_path in seen:
-            raise ConfigError(f"{current}: base: circular reference to {base_path}")
-        seen.add(base_path)
-        data = _deep_merge(read_toml(base_path), data)
-        current = base_path
-    return data
+def _positive(where: str, x):
+    arr = np.asarray(_finite(where, x), dtype=float)
+    if np.any(arr <= 0):
+        raise ConfigError(f"{where}: must be > 0, got {arr.tolist()}")
+    return x
 
 
 _RUN_KEYS = {"name", "description", "robot", "horizon", "q0", "qd0", "reference", "controller", "disturbance",
@@ -179,16 +164,6 @@ _CTRL_KEYS = {"kind", "lam", "ks", "gamma", "rho", "eps", "theta0", "nominal_rob
 _SOLVER_KEYS = {"solver", "rtol", "atol", "max_steps", "n_save", "dt0", "sigma_stop", "qd_stop", "checkpoints"}
 
 
-class RunConfig:
-    """A validated run: ``scenario`` (the pytree ``simulate`` takes), ``solver`` and ``name``."""
-
-    def __init__(self, name, scenario, solver, source):
-        self.name, self.scenario, self.solver, self.source = name, scenario, solver, source
-
-    def __repr__(self):
-        return f"RunConfig({self.name!r} from {self.source})"
-
-
 def _resolve_robot(spec, base_dir: Path, where: str):
     if spec in BUILTIN_ROBOTS:
         return builtin_robot(spec)
@@ -199,8 +174,6 @@ def _resolve_robot(spec, base_dir: Path, where: str):
 
 
 def _reference(where: str, d: dict):
-    from . import references as R
-
     kind = d.get("kind")
     if kind not in _REF_KEYS:
         raise ConfigError(f"{where}.kind: unknown reference {kind!r}; allowed: {sorted(_REF_KEYS)}")
@@ -224,24 +197,43 @@ def _reference(where: str, d: dict):
         times = _vector(f"{where}.times", d["times"])
         if not isinstance(d["points"], list):
             raise ConfigError(f"{where}.points: expected an array of [x, y] pairs")
-        points = _np.stack([_vector(f"{where}.points[{i}]", p, 2) for i, p in enumerate(d["points"])]) if d["points"] else _np.zeros((0, 2))
+        points = np.stack([_vector(f"{where}.points[{i}]", p, 2) for i, p in enumerate(d["points"])]) if d["points"] else np.zeros((0, 2))
         if len(points) != len(times) or len(times) < 1:
             raise ConfigError(f"{where}: times and points must have the same (non-zero) length, got {len(times)} and {len(points)}")
-        if _np.any(_np.diff(times) <= 0):
+        if np.any(np.diff(times) <= 0):
             raise ConfigError(f"{where}.times: must be strictly increasing, got {times.tolist()}")
         return R.Waypoints(times, points)
     _check_keys(where, d, _REF_KEYS[kind], {"kind", "point"})
     return R.SetPoint(_vector(f"{where}.point", d["point"], 2))
 
 
-def _controller(where: str, d: dict, robot, base_dir: Path):
-    from .controllers import KINDS, paper_controller
-    from .parameters import theta
+# controller kind -> (class, the gains it takes); the paper's configs list every gain of Sec. V-A
+# in each controller table, so a gain of another built-in law is accepted (and validated) unused
+CONTROLLERS = {
+    "adaptive": (AdaptiveController, {"lam", "ks", "gamma", "theta0", "adaptation_gains"}),
+    "robust": (RobustController, {"lam", "ks", "rho", "eps", "theta0"}),
+    "exact": (ExactController, {"lam", "ks", "theta0"}),
+    "nominal": (NominalController, {"lam", "ks", "theta0"}),
+}
+_GAIN_KEYS = {"lam", "ks", "gamma", "rho", "eps", "theta0", "adaptation_gains"}
+_CONTROLLER_KINDS = {cls: kind for kind, (cls, _) in CONTROLLERS.items()}
 
+
+def controller_kind(ctrl) -> str:
+    """The TOML ``kind`` of a built-in controller (a ConfigError for any other class)."""
+    try:
+        return _CONTROLLER_KINDS[type(ctrl)]
+    except KeyError:
+        raise ConfigError(f"controller: {type(ctrl).__name__} has no TOML kind; allowed: "
+                          f"{sorted(CONTROLLERS)} (write user-defined controllers in Python)") from None
+
+
+def _controller(where: str, d: dict, robot, base_dir: Path):
     _check_keys(where, d, _CTRL_KEYS, {"kind"})
     kind = d["kind"]
-    if kind not in KINDS:
-        raise ConfigError(f"{where}.kind: unknown controller {kind!r}; allowed: {list(KINDS)}")
+    if kind not in CONTROLLERS:
+        raise ConfigError(f"{where}.kind: unknown controller {kind!r}; allowed: {list(CONTROLLERS)}")
+    cls, takes = CONTROLLERS[kind]
     kw: dict[str, Any] = {}
     n, beta = robot.n_vars, robot.structure.n_theta
     for k in ("lam", "ks", "gamma", "eps"):
@@ -249,27 +241,27 @@ def _controller(where: str, d: dict, robot, base_dir: Path):
             kw[k] = _positive(f"{where}.{k}", _scalar_or_vector(f"{where}.{k}", d[k]))
     if "rho" in d:
         rho = _number(f"{where}.rho", d["rho"])
-        if rho < 0:
-            raise ConfigError(f"{where}.rho: must be >= 0, got {rho}")
+        if not rho >= 0 or not math.isfinite(rho):
+            raise ConfigError(f"{where}.rho: expected a finite number >= 0, got {rho}")
         kw["rho"] = rho
-    if "ks" in kw and _np.ndim(kw["ks"]) == 1 and len(kw["ks"]) != n:
+    if "ks" in kw and np.ndim(kw["ks"]) == 1 and len(kw["ks"]) != n:
         raise ConfigError(f"{where}.ks: expected a scalar or {n} numbers (one per configuration variable)")
     if "theta0" in d and "nominal_robot" in d:
         raise ConfigError(f"{where}: give theta0 or nominal_robot, not both")
     if "theta0" in d:
         th0 = _scalar_or_vector(f"{where}.theta0", d["theta0"])
-        if _np.ndim(th0) == 1 and len(th0) != beta:
+        if np.ndim(th0) == 1 and len(th0) != beta:
             raise ConfigError(f"{where}.theta0: expected a scalar or {beta} numbers (Θ₂ of this robot)")
         kw["theta0"] = th0
     if "nominal_robot" in d:
         nom = _resolve_robot(d["nominal_robot"], base_dir, f"{where}.nominal_robot")
         if nom.structure.theta_layout != robot.structure.theta_layout:
             raise ConfigError(f"{where}.nominal_robot: its structure differs from the plant's")
-        kw["theta0"] = _np.asarray(theta(nom))
+        kw["theta0"] = np.asarray(theta(nom))
     for k in ("pinv_threshold", "pinv_max_damping"):
         if k in d:
             v = _number(f"{where}.{k}", d[k])
-            if v < 0:
+            if not v >= 0:
                 raise ConfigError(f"{where}.{k}: must be >= 0, got {v}")
             kw[k] = v
     if "adaptation_gains" in d:
@@ -278,8 +270,13 @@ def _controller(where: str, d: dict, robot, base_dir: Path):
         if not isinstance(d["feedforward"], bool):
             raise ConfigError(f"{where}.feedforward: expected true or false")
         kw["feedforward"] = d["feedforward"]
+    for k in ("gamma", "rho", "eps", "adaptation_gains"):
+        if k in kw and k not in takes:
+            if k == "adaptation_gains":
+                raise ConfigError(f"{where}.adaptation_gains: only the adaptive controller has adaptation gains")
+            del kw[k]  # a gain of another law (the paper's configs list them all)
     try:
-        return paper_controller(kind, robot, **kw)
+        return cls(robot, **kw)
     except ValueError as exc:
         raise ConfigError(f"{where}: {exc}") from None
 
@@ -302,24 +299,65 @@ def _points(where: str, pts, robot):
     return out
 
 
+# solver name -> a function of (rtol, atol) building it; "auto" leaves the choice to each controller
+SOLVERS = {
+    "auto": None,
+    "tsit5": lambda rtol, atol: Tsit5(),
+    "adams": lambda rtol, atol: Adams(),
+    "diffrax_tsit5": lambda rtol, atol: diffrax.Tsit5(),
+    "dopri5": lambda rtol, atol: diffrax.Dopri5(),
+    "dopri8": lambda rtol, atol: diffrax.Dopri8(),
+    "bosh3": lambda rtol, atol: diffrax.Bosh3(),
+    "rodas4": lambda rtol, atol: Rodas4(),
+    "esdirk5": lambda rtol, atol: ESDIRK5(rtol=rtol, atol=atol),
+    "kvaerno5": lambda rtol, atol: diffrax.Kvaerno5(root_finder=optx.Newton(rtol=rtol, atol=atol)),
+    "kvaerno3": lambda rtol, atol: diffrax.Kvaerno3(root_finder=optx.Newton(rtol=rtol, atol=atol)),
+}
+
+
+def solver_config(name: str = "auto", **settings) -> SolverConfig:
+    """A :class:`~hyriso_jax.simulation.SolverConfig` with the solver named ``name`` (one of
+    ``SOLVERS``) built at the given tolerances; ``settings`` are the other fields."""
+    if name not in SOLVERS:
+        raise ConfigError(f"solver: unknown {name!r}; allowed: {list(SOLVERS)}")
+    try:
+        base = SolverConfig(**settings)
+        make = SOLVERS[name]
+        return SolverConfig(**{**settings, "solver": None if make is None else make(base.rtol, base.atol)})
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"solver: {exc}") from None
+
+
+def solver_from_dict(d: Mapping[str, Any], where: str = "solver") -> SolverConfig:
+    """The ``[solver]`` table of a run config."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a table")
+    _check_keys(where, d, _SOLVER_KEYS)
+    kw = dict(d)
+    name = kw.pop("solver", "auto")
+    if name not in SOLVERS:
+        raise ConfigError(f"{where}.solver: unknown {name!r}; allowed: {list(SOLVERS)}")
+    for k in ("rtol", "atol", "dt0", "sigma_stop", "qd_stop"):
+        if k in kw and kw[k] is not None:
+            kw[k] = _number(f"{where}.{k}", kw[k])
+    try:
+        return solver_config(name, **kw)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {str(exc).removeprefix('solver: ')}") from None
+
+
 def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path | None = None) -> RunConfig:
     """Validate a parsed run config and build its :class:`RunConfig` (nothing is computed)."""
-    import jax.numpy as jnp
-
-    from .disturbances import ENTRIES, StepForce
-    from .simulation import SOLVERS, Scenario, SolverConfig
-    from .subtasks import JointLimits, ObstacleAvoidance
-
     base_dir = base_dir or Path(".")
     src = str(source)
     _check_keys(src, data, _RUN_KEYS, {"robot", "horizon", "q0", "reference", "controller"})
     robot = _resolve_robot(data["robot"], base_dir, f"{src}: robot")
     n = robot.n_vars
     horizon = _number(f"{src}: horizon", data["horizon"])
-    if horizon <= 0:
-        raise ConfigError(f"{src}: horizon: must be > 0, got {horizon}")
-    q0 = _vector(f"{src}: q0", data["q0"], n)
-    qd0 = _vector(f"{src}: qd0", data.get("qd0", [0.0] * n), n)
+    if not (horizon > 0 and math.isfinite(horizon)):
+        raise ConfigError(f"{src}: horizon: expected a finite number > 0, got {horizon}")
+    q0 = _finite(f"{src}: q0", _vector(f"{src}: q0", data["q0"], n))
+    qd0 = _finite(f"{src}: qd0", _vector(f"{src}: qd0", data.get("qd0", [0.0] * n), n))
     for sec in ("reference", "controller"):
         if not isinstance(data[sec], dict):
             raise ConfigError(f"{src}: [{sec}] must be a table")
@@ -345,10 +383,10 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         _check_keys(w, d, {"centers", "r", "R", "points", "subtask", "weight", "softening"}, {"centers", "r", "R", "points"})
         if not isinstance(d["centers"], list) or not d["centers"]:
             raise ConfigError(f"{w}.centers: expected an array of [x, y] pairs")
-        centers = _np.stack([_vector(f"{w}.centers[{i}]", c, 2) for i, c in enumerate(d["centers"])])
-        r = _np.broadcast_to(_scalar_or_vector(f"{w}.r", d["r"]), (len(centers),))
-        R = _np.broadcast_to(_scalar_or_vector(f"{w}.R", d["R"]), (len(centers),))
-        if _np.any(r <= 0) or _np.any(R <= r):
+        centers = np.stack([_vector(f"{w}.centers[{i}]", c, 2) for i, c in enumerate(d["centers"])])
+        r = np.broadcast_to(_scalar_or_vector(f"{w}.r", d["r"]), (len(centers),))
+        R = np.broadcast_to(_scalar_or_vector(f"{w}.R", d["R"]), (len(centers),))
+        if np.any(r <= 0) or np.any(R <= r):
             raise ConfigError(f"{w}: need 0 < r < R for every obstacle, got r = {r.tolist()}, R = {R.tolist()}")
         weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
         soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
@@ -363,7 +401,7 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         _check_keys(w, d, {"q_min", "q_max", "subtask", "weight", "softening"}, {"q_min", "q_max"})
         qmin = _vector(f"{w}.q_min", d["q_min"], n)  # "-inf" / "inf": that variable is not limited
         qmax = _vector(f"{w}.q_max", d["q_max"], n)
-        if _np.any(qmax <= qmin):
+        if np.any(qmax <= qmin):
             raise ConfigError(f"{w}: need q_min < q_max, got q_min = {qmin.tolist()}, q_max = {qmax.tolist()}")
         weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
         soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
@@ -373,16 +411,9 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         if d.get("subtask", False):
             subtasks.append(limits)
 
-    solver_kw = dict(data.get("solver", {}))
-    _check_keys(f"{src}: solver", solver_kw, _SOLVER_KEYS)
-    if "solver" in solver_kw and solver_kw["solver"] not in SOLVERS:
-        raise ConfigError(f"{src}: solver.solver: unknown {solver_kw['solver']!r}; allowed: {list(SOLVERS)}")
-    try:
-        solver = SolverConfig(**solver_kw)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{src}: solver: {exc}") from None
+    solver = solver_from_dict(data.get("solver", {}), f"{src}: solver")
 
-    f = lambda x: jnp.asarray(_np.asarray(x, dtype=float))  # noqa: E731
+    f = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731
     scenario = Scenario(
         plant=robot, controller=controller, reference=reference, q0=f(q0), qd0=f(qd0), t1=f(horizon),
         subtasks=tuple(subtasks), disturbance=disturbance, obstacles=obstacles, limits=limits,
@@ -404,15 +435,6 @@ _SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "layout
 _UNC_KEYS = {"default", "params", "q0", "disturbance", "obstacles"}
 
 
-class SweepConfig:
-    """A validated sweep: the nominal ``run``, the ``controllers`` to compare, the ``model``."""
-
-    def __init__(self, name, run, controllers, model, samples, chunk, seed, source, raw, layout="auto"):
-        self.name, self.run, self.controllers, self.model = name, run, controllers, model
-        self.samples, self.chunk, self.seed, self.source, self.raw = samples, chunk, seed, source, raw
-        self.layout = layout  # batch_metrics' layout: "auto", "vmap" or "lanes"
-
-
 def _int(where, v, minimum):
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise ConfigError(f"{where}: expected an integer >= {minimum}, got {v!r}")
@@ -421,7 +443,6 @@ def _int(where, v, minimum):
 
 def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty"):
     """Build the :class:`~hyriso_jax.uncertainty.UncertaintyModel` of an ``[uncertainty]`` table."""
-    from .uncertainty import UncertaintyError, make_uncertainty
 
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: expected a table")
@@ -446,7 +467,7 @@ def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty
     if "obstacles" in d:
         _check_keys(f"{where}.obstacles", d["obstacles"], {"halfwidth"}, {"halfwidth"})
         kw["obstacle_halfwidth"] = _number(f"{where}.obstacles.halfwidth", d["obstacles"]["halfwidth"])
-    if "q0_halfwidth" in kw and _np.ndim(kw["q0_halfwidth"]) == 1 and len(kw["q0_halfwidth"]) != robot.n_vars:
+    if "q0_halfwidth" in kw and np.ndim(kw["q0_halfwidth"]) == 1 and len(kw["q0_halfwidth"]) != robot.n_vars:
         raise ConfigError(f"{where}.q0.halfwidth: expected a number or {robot.n_vars} numbers")
     try:
         return make_uncertainty(robot, params=d.get("params", {}), default=d.get("default"), **kw)
@@ -473,7 +494,7 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
         data = dict(sw, name=name, run=src)
         # keyed by the controller kind, so that sweeps of two gain files of one structure (say the
         # tuner's initial and tuned gains) share one compiled program
-        controllers = {run.scenario.controller.kind: run.scenario.controller}
+        controllers = {controller_kind(run.scenario.controller): run.scenario.controller}
         robot = run.scenario.plant
     else:
         _check_keys(src, data, _SWEEP_KEYS, {"run", "controllers", "uncertainty"})
@@ -489,9 +510,10 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
     seed = _int(f"{src}: seed", seed if seed is not None else data.get("seed", 0), 0)
     if seed >= 2**32:
         raise ConfigError(f"{src}: seed: must be below 2**32, got {seed}")
-    from .batch import LAYOUTS
-
     layout = layout if layout is not None else data.get("layout", "auto")
+    if layout == "lanes":  # the name of the sequential layout before 0.2
+        warnings.warn(f"{src}: layout = \"lanes\" is now called \"sequential\"", FutureWarning, stacklevel=2)
+        layout = "sequential"
     if layout not in LAYOUTS:
         raise ConfigError(f"{src}: layout: expected one of {list(LAYOUTS)}, got {layout!r}")
     raw = dict(data, samples=samples, chunk=chunk, seed=seed, layout=layout, run=str(run.source))
@@ -514,10 +536,6 @@ _TUNE_SOLVER_KEYS = {"solver", "max_steps", "checkpoints"}
 def load_tune(path: str | Path):
     """Read and validate a tuning config (``configs/tuning/*.toml``) into a
     :class:`~hyriso_jax.tune.TuneConfig` (nothing is computed)."""
-    import dataclasses
-
-    from .runner import with_horizon
-    from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
 
     path = Path(path)
     data = read_toml(path)
@@ -550,6 +568,11 @@ def load_tune(path: str | Path):
         optimizer = OptimizerConfig(**opt)
         sol = dict(data.get("solver", {}))
         _check_keys(f"{src}: solver", sol, _TUNE_SOLVER_KEYS)
+        if "solver" in sol:
+            if sol["solver"] not in SOLVERS:
+                raise ConfigError(f"{src}: solver.solver: unknown {sol['solver']!r}; allowed: {list(SOLVERS)}")
+            make = SOLVERS[sol["solver"]]
+            sol["solver"] = None if make is None else make(run.solver.rtol, run.solver.atol)
         solver = dataclasses.replace(run.solver, **sol)
         unc = data.get("uncertainty", {"default": {"dist": "fixed"}})
         model = uncertainty_from_dict(unc, run.scenario.plant, f"{src}: uncertainty")
@@ -568,3 +591,58 @@ def load_tune(path: str | Path):
     return TuneConfig(name=data.get("name", path.stem), problem=problem, optimizer=optimizer, samples=samples,
                       eval_samples=eval_samples, eval_seed=eval_seed, run_path=str(run_path), horizon=horizon,
                       raw=data, source=src, uncertainty_raw=unc)
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing run configs (the tuner's gain files)
+# ---------------------------------------------------------------------------------------------
+
+
+def controller_table(ctrl) -> dict[str, Any]:
+    """The ``[controller]`` table of a built-in controller, every gain written out (Λ and Γ as
+    their diagonals; a ConfigError for a non-diagonal one)."""
+    tbl: dict[str, Any] = {"kind": controller_kind(ctrl)}
+    for name in ("lam", "gamma"):
+        if hasattr(ctrl, name):
+            m = np.asarray(getattr(ctrl, name))
+            if np.any(m != np.diag(np.diagonal(m))):
+                raise ConfigError(f"controller.{name}: a non-diagonal matrix cannot be written to TOML")
+    tbl["lam"] = np.diagonal(np.asarray(ctrl.lam)).tolist()
+    tbl["ks"] = np.asarray(ctrl.ks).tolist()
+    if hasattr(ctrl, "gamma"):
+        tbl["gamma"] = np.diagonal(np.asarray(ctrl.gamma)).tolist()
+    for name in ("rho", "eps"):
+        if hasattr(ctrl, name):
+            tbl[name] = float(getattr(ctrl, name))
+    tbl["theta0"] = np.asarray(ctrl.theta0).tolist()
+    tbl["feedforward"] = bool(ctrl.feedforward)
+    tbl["pinv_threshold"] = float(ctrl.pinv_threshold)
+    tbl["pinv_max_damping"] = float(ctrl.pinv_max_damping)
+    if getattr(ctrl, "adaptation_gains", None) is not None:
+        tbl["adaptation_gains"] = np.asarray(ctrl.adaptation_gains).tolist()
+    return tbl
+
+
+def gains_toml(cfg, sc: Scenario, name: str, summary: Mapping[str, Any]) -> str:
+    """A run config on the tuning job's run file with ``sc``'s gains, plus a ``[sweep]`` table (the
+    tuner's uncertainty model on the held-out seed): ``hyriso run FILE`` runs the nominal plant,
+    ``hyriso sweep FILE --out DIR`` sweeps the held-out samples.  ``cfg`` is a
+    :class:`~hyriso_jax.tune.TuneConfig`."""
+    run_path = Path(cfg.run_path).resolve()
+    table: dict[str, Any] = {"base": str(run_path), "name": name}
+    if cfg.horizon is not None:
+        table["horizon"] = float(cfg.horizon)
+    table["controller"] = controller_table(sc.controller)
+    for cls, sec in ((ObstacleAvoidance, "obstacles"), (JointLimits, "joint_limits")):
+        for st in sc.subtasks:
+            if isinstance(st, cls):
+                table[sec] = {"weight": float(st.weight)}
+                break
+    sol = cfg.problem.solver
+    table["solver"] = {"max_steps": sol.max_steps, **({"checkpoints": sol.checkpoints} if sol.checkpoints else {})}
+    table["sweep"] = {"samples": cfg.eval_samples, "chunk": min(cfg.eval_samples, 64), "seed": cfg.eval_seed,
+                      "uncertainty": dict(cfg.uncertainty_raw)}
+    head = (f"# Written by `hyriso tune` ({cfg.name}): the run {run_path.name} with the gains below.\n"
+            f"# best step {summary['best_step']}, training loss {summary['best_loss']:.6g} "
+            f"(initial {summary['initial_loss']:.6g}).\n")
+    return head + write_toml(table)

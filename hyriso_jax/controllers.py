@@ -1,35 +1,38 @@
-"""Task-space passivity-based controllers (Sec. III) and the sliding variable (eq. 3).
+"""Task-space controllers (Sec. III): the reference velocity and sliding variable (eq. 3), the
+passivity-based law (eq. 6) and its adaptive (eq. 8) and robust (eqs. 9, 12) variants.
 
-* reference velocity ``v(t, q) = J⁺(Ẋ_d − Λe) + (I − J⁺J)ψ`` (the feed-forward Ẋ_d makes eq. 4,
-  ė = −Λe, hold exactly; ``feedforward=False`` is the paper's literal eq. 3), ``s = q̇ − v``, and
-  ``a = dv/dt = ∂v/∂t + ∂v/∂q q̇`` by one ``jax.jvp`` (no measured q̈, no finite differences);
-* control ``p = Y₂(q, q̇, v, a) Θ̂ − K_s s`` (eq. 6) with
-  - ``adaptive``: Θ̂ a state, Θ̂(0) = Θ₀, ``Θ̂̇ = −Γ Y₂ᵀ s`` (eq. 8)
-    (or ``−Γ Y₂ᵀ Â s`` with a nominal actuator diagonal Â, ``adaptation_gains``),
-  - ``robust``: Θ̂ = Θ₀ + u, u of eq. (12) with bound ρ and boundary layer ε (eq. 9),
-  - ``exact``: Θ̂ = the plant's true Θ₂ (a baseline; uses the plant, by design),
-  - ``nominal``: Θ̂ = Θ₀ fixed (a baseline).
+Every controller is an :class:`AbstractController`: the closed loop
+(:mod:`hyriso_jax.simulation`) computes the task-space reference signals of eq. (3) from the
+controller's Λ and pseudo-inverse settings, then calls :meth:`AbstractController.control` for
+the actuator input ``p`` and the rate of the controller's own state (Θ̂ for the adaptive law).
+Write your own controller by subclassing :class:`AbstractController` (or
+:class:`AbstractPassivityController` for a law of the form of eq. 6); the built-in ones are
+final.
 
-Gains are array leaves (vmappable, differentiable); the kind is static.
+Gains are array leaves (vmappable, differentiable, never a cause of recompilation); the class
+and ``feedforward`` are static.
 """
 
 from __future__ import annotations
 
+import abc
 from typing import NamedTuple
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, PyTree
 
 from . import _unrolled as _u
+from .dynamics import parameter_forces_unrolled
 from .kinematics import ChainKinematics, chain_kinematics, point_jacobian, point_position
-from .references import Reference, reference_velocity
+from .parameters import regressor_transpose_times, regressor_unrolled, theta
+from .references import AbstractReference, reference_velocity
 from .robot import Robot
-from .subtasks import Subtask, null_space_velocity
-
-KINDS = ("adaptive", "robust", "exact", "nominal")
+from .solvers import ESDIRK5, Tsit5
+from .subtasks import AbstractSubtask, null_space_velocity
 
 
 def _as_matrix(x, n: int, name: str) -> Array:
@@ -43,104 +46,62 @@ def _as_matrix(x, n: int, name: str) -> Array:
     raise ValueError(f"{name}: expected a scalar, a ({n},) diagonal or a ({n}, {n}) matrix, got shape {x.shape}")
 
 
-class Controller(eqx.Module):
-    """Gains and nominal knowledge of one task-space controller.
-
-    Attributes:
-        kind: one of ``KINDS`` (static).
-        lam: Λ, ``(2, 2)`` positive definite.
-        ks: K_s diagonal, ``(α,)``.
-        gamma: Γ, ``(β, β)`` (adaptive only).
-        rho, eps: ρ and ε of eq. (12) (robust only).
-        theta0: Θ₀, the nominal parameter vector ``(β,)``.
-        feedforward: include Ẋ_d in v (default; False = the paper's literal eq. 3).
-        pinv_threshold, pinv_max_damping: damped pseudo-inverse ``Jᵀ(JJᵀ + μ²I)⁻¹`` with
-            ``μ² = μ_max² (1 − (σ_min/σ₀)²)`` while σ_min(J) < σ₀ (σ₀ = 0: the plain J⁺).
-        adaptation_gains: optional nominal actuator diagonal Â ``(α,)``: the variant
-            ``Θ̂̇ = −Γ Y₂ᵀ Â s`` of the adaptation law (None: eq. 8 as printed).
-    """
-
-    kind: str = eqx.field(static=True)
-    lam: Float[Array, "2 2"]
-    ks: Float[Array, " n"]
-    gamma: Float[Array, "beta beta"]
-    rho: Float[Array, ""]
-    eps: Float[Array, ""]
-    theta0: Float[Array, " beta"]
-    pinv_threshold: Float[Array, ""]
-    pinv_max_damping: Float[Array, ""]
-    adaptation_gains: Float[Array, " n"] | None
-    feedforward: bool = eqx.field(static=True, default=True)
-
-    def __check_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"controller.kind: unknown {self.kind!r}; allowed: {list(KINDS)}")
+def _leaf(x) -> Array:
+    return jnp.asarray(np.asarray(x, dtype=float))
 
 
-def make_controller(
-    kind: str,
-    robot: Robot,
-    *,
-    lam=18.0,
-    ks=1.0,
-    gamma=2.75,
-    rho=8.0,
-    eps=0.1,
-    theta0=0.05,
-    feedforward: bool = True,
-    pinv_threshold=0.0,
-    pinv_max_damping=0.0,
-    adaptation_gains=None,
-) -> Controller:
-    """Build a controller for ``robot``'s structure; scalars broadcast (Λ = λI, K_s = kI,
-    Γ = γI, Θ₀ = θ₀·1).  Defaults are the paper's adaptive gains and Θ₀ = 0.05·1 (Sec. V-A)."""
-    if kind not in KINDS:
-        raise ValueError(f"controller.kind: unknown {kind!r}; allowed: {list(KINDS)}")
-    n, beta = robot.n_vars, robot.structure.n_theta
-    ks = np.asarray(ks, dtype=float)
-    if ks.ndim > 1 or (ks.ndim == 1 and ks.shape != (n,)):
-        raise ValueError(f"controller.ks: expected a scalar or {n} numbers (K_s is diagonal), got shape {ks.shape}")
-    ks = np.broadcast_to(ks, (n,))
-    theta0 = np.broadcast_to(np.asarray(theta0, dtype=float), (beta,))
-    checks = {"lam": np.linalg.eigvalsh(np.asarray(_as_matrix(lam, 2, "lam"))), "ks": np.asarray(ks),
-              "gamma": np.linalg.eigvalsh(np.asarray(_as_matrix(gamma, beta, "gamma"))), "eps": np.asarray(eps)}
-    for name, vals in checks.items():
-        if np.any(np.asarray(vals) <= 0):
-            raise ValueError(f"controller.{name}: must be positive (definite), got {np.asarray(vals).tolist()}")
-    if float(rho) < 0:
-        raise ValueError(f"controller.rho: must be >= 0, got {rho}")
-    if float(pinv_threshold) < 0 or float(pinv_max_damping) < 0:
-        raise ValueError("controller.pinv_threshold / pinv_max_damping: must be >= 0")
-    f = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731
-    return Controller(
-        kind=kind,
-        lam=_as_matrix(lam, 2, "lam"),
-        ks=f(ks),
-        gamma=_as_matrix(gamma, beta, "gamma"),
-        rho=f(rho),
-        eps=f(eps),
-        theta0=f(theta0),
-        pinv_threshold=f(pinv_threshold),
-        pinv_max_damping=f(pinv_max_damping),
-        adaptation_gains=None if adaptation_gains is None else f(np.broadcast_to(adaptation_gains, (n,))),
-        feedforward=feedforward,
-    )
+def _check_finite(name: str, x) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"controller.{name}: must be finite, got {x.tolist()}")
+    return x
 
 
-def paper_controller(kind: str, robot: Robot, **overrides) -> Controller:
-    """The paper's gains (Sec. V-A): Λ = 18I (adaptive) or 12I (robust), K_s = I, Γ = 2.75,
-    ρ = 8, ε = 0.1, Θ₀ = 0.05·1."""
-    lam = 12.0 if kind == "robust" else 18.0
-    kw = dict(lam=lam, ks=1.0, gamma=2.75, rho=8.0, eps=0.1, theta0=0.05)
-    kw.update(overrides)
-    return make_controller(kind, robot, **kw)
+def _positive_definite(name: str, m: Array) -> Array:
+    vals = np.linalg.eigvalsh(np.asarray(m))
+    if np.any(vals <= 0):
+        raise ValueError(f"controller.{name}: must be positive (definite), got eigenvalues {vals.tolist()}")
+    return m
 
 
-# --- sliding variable -----------------------------------------------------------------------
+def _diagonal(name: str, x, n: int) -> Array:
+    x = _check_finite(name, x)
+    if x.ndim > 1 or (x.ndim == 1 and x.shape != (n,)):
+        raise ValueError(f"controller.{name}: expected a scalar or {n} numbers (diagonal), got shape {x.shape}")
+    x = np.broadcast_to(x, (n,))
+    if np.any(x <= 0):
+        raise ValueError(f"controller.{name}: must be positive, got {x.tolist()}")
+    return _leaf(x)
+
+
+def _nonnegative(name: str, x) -> Array:
+    x = _check_finite(name, x)
+    if x.ndim != 0 or x < 0:
+        raise ValueError(f"controller.{name}: expected a number >= 0, got {x.tolist()}")
+    return _leaf(x)
+
+
+def _positive(name: str, x) -> Array:
+    x = _check_finite(name, x)
+    if x.ndim != 0 or x <= 0:
+        raise ValueError(f"controller.{name}: expected a number > 0, got {x.tolist()}")
+    return _leaf(x)
+
+
+def _theta0(x, robot: Robot) -> Array:
+    beta = robot.structure.n_theta
+    x = _check_finite("theta0", x)
+    if x.ndim > 1 or (x.ndim == 1 and x.shape != (beta,)):
+        raise ValueError(f"controller.theta0: expected a scalar or {beta} numbers (Θ₂ of this robot), got shape {x.shape}")
+    return _leaf(np.broadcast_to(x, (beta,)))
+
+
+# --- the sliding variable (eq. 3) ----------------------------------------------------------------
 
 
 def damped_pinv(J: Float[Array, "2 n"], threshold, max_damping):
-    """``(J⁺, σ_min(J), μ²)``: ``J⁺ = Jᵀ(JJᵀ + μ²I)⁻¹`` with the variable damping above."""
+    """``(J⁺, σ_min(J), μ²)``: ``J⁺ = Jᵀ(JJᵀ + μ²I)⁻¹`` with ``μ² = μ_max² (1 − (σ_min/σ₀)²)``
+    while σ_min(J) < σ₀ = ``threshold`` and 0 otherwise (σ₀ = 0: the plain J⁺)."""
     n = J.shape[-1]
     Jp, smin, mu2 = damped_pinv_unrolled([[J[c, j] for j in range(n)] for c in range(2)], threshold, max_damping)
     return _u.stack(Jp, J[0, 0]), smin, mu2
@@ -162,7 +123,13 @@ def damped_pinv_unrolled(J: list, threshold, max_damping):
 
 
 class ReferenceSignals(NamedTuple):
-    """v, a = dv/dt, and the task-space quantities at (t, q, q̇)."""
+    """The task-space reference of eq. (3) at (t, q, q̇).
+
+    ``v = J⁺(Ẋ_d − Λe) + (I − J⁺J)ψ`` (``n``), ``a = dv/dt`` (``n``), the tip ``x``, the
+    reference ``xd`` and the error ``e = x − xd`` (``2``), the Jacobian ``J`` (``2 × n``),
+    σ_min(J) and the pseudo-inverse's damping μ².  Arrays from :func:`reference_signals`; lists of
+    scalars (``J`` as ``[2][n]``) from :func:`reference_signals_unrolled`.
+    """
 
     v: Float[Array, " n"]
     a: Float[Array, " n"]
@@ -171,24 +138,44 @@ class ReferenceSignals(NamedTuple):
     e: Float[Array, " 2"]
     J: Float[Array, "2 n"]
     sigma_min: Float[Array, ""]
-    damping: Float[Array, ""]
+    pinv_damping: Float[Array, ""]
 
 
-def reference_signals_unrolled(ctrl: Controller, robot: Robot, reference: Reference, subtasks: tuple[Subtask, ...],
-                               t, q, qd, ck: ChainKinematics) -> ReferenceSignals:
-    """:func:`reference_signals` from the chain kinematics ``ck`` at (q, q̇); ``v``, ``a``, ``x``,
-    ``xd``, ``e`` as lists of scalars and ``J`` as ``[2][n]``.
+class ControlInputs(NamedTuple):
+    """What :meth:`AbstractController.control` may use, as unrolled scalars (lists) for speed.
+
+    ``t`` time; ``plant`` the simulated robot (its structure and kinematics; a controller that
+    reads its parameters knows the plant exactly, as :class:`ExactController` does on purpose);
+    ``q``, ``qd`` (``n`` scalars each); ``kinematics`` the plant's chain kinematics at (q, q̇);
+    ``reference`` the :class:`ReferenceSignals` of eq. (3) (lists); ``s = q̇ − v`` (``n``).
+    """
+
+    t: Float[Array, ""]
+    plant: Robot
+    q: list
+    qd: list
+    kinematics: ChainKinematics
+    reference: ReferenceSignals
+    s: list
+
+
+def _fill(z, like):
+    return jnp.zeros((), like.dtype) if _u.is_zero(z) else z  # jvp needs arrays
+
+
+def reference_signals_unrolled(ctrl: "AbstractController", robot: Robot, reference: AbstractReference,
+                               subtasks: tuple[AbstractSubtask, ...], t, q, qd, ck: ChainKinematics) -> ReferenceSignals:
+    """:func:`reference_signals` from the chain kinematics ``ck`` at (q, q̇), as lists of scalars.
 
     v depends on q through the tip x(q), J(q) (and ψ(q)), whose time derivatives along q̇ are
     ẋ = J q̇ and J̇ (in ``ck``): ``a = dv/dt`` is one ``jax.jvp`` of v in (t, x, J, q) along
-    (1, ẋ, J̇, q̇), the kinematics computed once.
+    (1, ẋ, J̇, q̇), so no measured q̈ and no finite difference enters.
     """
     n = robot.n_vars
     ones = np.ones(robot.structure.n_links)
-    fill = lambda z: jnp.zeros((), q.dtype) if _u.is_zero(z) else z  # noqa: E731  (jvp needs arrays)
-    x = [fill(z) for z in point_position(ck, ones)]
-    J = [[fill(z) for z in row] for row in point_jacobian(ck, ones)]
-    Jdot = [[fill(z) for z in row] for row in point_jacobian(ck, ones, "Jdot")]
+    x = [_fill(z, q) for z in point_position(ck, ones)]
+    J = [[_fill(z, q) for z in row] for row in point_jacobian(ck, ones)]
+    Jdot = [[_fill(z, q) for z in row] for row in point_jacobian(ck, ones, "Jdot")]
     qdl = _u.unstack(qd)
     xdot = [_u.dot(J[c], qdl) for c in range(2)]
     lam = [[ctrl.lam[c, d] for d in range(2)] for c in range(2)]
@@ -213,50 +200,238 @@ def reference_signals_unrolled(ctrl: Controller, robot: Robot, reference: Refere
 
 
 def reference_signals(
-    ctrl: Controller,
+    ctrl: "AbstractController",
     robot: Robot,
-    reference: Reference,
-    subtasks: tuple[Subtask, ...],
+    reference: AbstractReference,
+    subtasks: tuple[AbstractSubtask, ...],
     t: Float[Array, ""],
     q: Float[Array, " n"],
     qd: Float[Array, " n"],
 ) -> ReferenceSignals:
-    """v(t, q) and a = dv/dt along the trajectory (one ``jax.jvp`` along (1, q̇); arrays)."""
+    """v(t, q) of eq. (3) and a = dv/dt along the trajectory, as arrays."""
     rs = reference_signals_unrolled(ctrl, robot, reference, subtasks, t, q, qd, chain_kinematics(robot, q, qd))
     like = q[0]
-    return ReferenceSignals(*(_u.stack(f, like) for f in rs[:6]), rs.sigma_min, rs.damping)
+    return ReferenceSignals(*(_u.stack(f, like) for f in rs[:6]), rs.sigma_min, rs.pinv_damping)
 
 
-# --- control laws -----------------------------------------------------------------------------
+# --- controllers -----------------------------------------------------------------------------------
 
 
-def robust_term(ctrl: Controller, w: Float[Array, " beta"]) -> Float[Array, " beta"]:
-    """u of eq. (12), with w = Y₂ᵀ s."""
+class AbstractController(eqx.Module):
+    """A task-space controller.
+
+    The closed loop builds the reference velocity v of eq. (3) from ``lam`` (Λ, ``2 × 2``
+    positive definite), ``feedforward`` (Ẋ_d in v, under which eq. 4, ė = −Λe, holds exactly;
+    ``False`` is eq. 3 as printed) and the damped pseudo-inverse's ``pinv_threshold`` σ₀ and
+    ``pinv_max_damping`` μ_max (see :func:`damped_pinv`), then calls :meth:`control`.
+
+    Subclass it and implement :meth:`control`; override :meth:`initial_state` if the law has a
+    state of its own (integrated with the plant), :meth:`default_solver` if another solver
+    suits it better, and :meth:`sample_metrics` for per-sample sweep metrics of its own.
+    """
+
+    lam: eqx.AbstractVar[Float[Array, "2 2"]]
+    pinv_threshold: eqx.AbstractVar[Float[Array, ""]]
+    pinv_max_damping: eqx.AbstractVar[Float[Array, ""]]
+    feedforward: eqx.AbstractVar[bool]
+
+    def initial_state(self, plant: Robot) -> PyTree | None:
+        """The controller's own state at t = 0 (None: the law has none)."""
+        return None
+
+    @abc.abstractmethod
+    def control(self, inputs: ControlInputs, state: PyTree | None) -> tuple[list, PyTree | None]:
+        """``(p, state_rate)``: the actuator input p (``n`` scalars, or an ``(n,)`` array) entering
+        the dynamics as ``A p`` (eq. 1), and d(state)/dt (None without a state)."""
+
+    def default_solver(self, rtol: float, atol: float) -> diffrax.AbstractSolver:
+        """The solver the closed loop of this controller runs on when the solver config leaves it
+        open: the library's :class:`~hyriso_jax.solvers.Tsit5`."""
+        return Tsit5()
+
+    def sample_metrics(self, plant_theta: Float[Array, " beta"]) -> dict[str, Array]:
+        """Extra per-sample metrics of a sweep, given the sampled plant's true Θ₂ (none here)."""
+        return {}
+
+
+class AbstractPassivityController(AbstractController):
+    """The passivity-based law ``p = Y₂(q, q̇, v, a) Θ̂ − K_s s`` (eq. 6), with ``ks`` the
+    diagonal of K_s (``n``) and ``theta0`` the nominal Θ₀ (``β``); subclasses say what Θ̂ is
+    (:meth:`estimate`) and how their state evolves (:meth:`state_rate`)."""
+
+    ks: eqx.AbstractVar[Float[Array, " n"]]
+    theta0: eqx.AbstractVar[Float[Array, " beta"]]
+
+    @abc.abstractmethod
+    def estimate(self, inputs: ControlInputs, Y: list, state) -> Float[Array, " beta"]:
+        """Θ̂ used in eq. (6); ``Y`` is Y₂ as ``[n][β]`` scalars."""
+
+    def state_rate(self, inputs: ControlInputs, Y: list, state):
+        """d(state)/dt (no state here)."""
+        return None
+
+    def control(self, inputs, state):
+        plant, rs = inputs.plant, inputs.reference
+        # the regressor uses the plant's kinematics only (its parameters enter through Θ̂)
+        Y = _u.barrier(regressor_unrolled(plant.structure,
+                                          parameter_forces_unrolled(plant, inputs.kinematics, inputs.q, rs.v, rs.a)))
+        thl = _u.unstack(self.estimate(inputs, Y, state))
+        ks = _u.unstack(self.ks)
+        s = inputs.s
+        p = [_u.dot(Y[j], thl) - ks[j] * s[j] for j in range(len(s))]  # eq. (6)
+        return p, self.state_rate(inputs, Y, state)
+
+    def sample_metrics(self, plant_theta):
+        """``theta_error_norm`` ‖Θ₀ − Θ₂‖ (the left side of eq. 11)."""
+        return {"theta_error_norm": jnp.sqrt(jnp.sum((self.theta0 - plant_theta) ** 2))}
+
+
+class _Gains(NamedTuple):
+    lam: Array
+    ks: Array
+    theta0: Array
+    pinv_threshold: Array
+    pinv_max_damping: Array
+
+
+def _common(robot: Robot, lam, ks, theta0, pinv_threshold, pinv_max_damping) -> _Gains:
+    return _Gains(_positive_definite("lam", _as_matrix(_check_finite("lam", lam), 2, "controller.lam")),
+                  _diagonal("ks", ks, robot.n_vars), _theta0(theta0, robot),
+                  _nonnegative("pinv_threshold", pinv_threshold), _nonnegative("pinv_max_damping", pinv_max_damping))
+
+
+class AdaptiveController(AbstractPassivityController):
+    """Eq. (6) with Θ̂ a state: Θ̂(0) = Θ₀ and ``Θ̂̇ = −Γ Y₂ᵀ s`` (eq. 8).
+
+    With ``adaptation_gains`` Â (``n``, a nominal actuator diagonal) the law is
+    ``Θ̂̇ = −Γ Y₂ᵀ Â s`` instead (Â = 1 is eq. 8).  ``gamma`` is Γ (``β × β``, positive definite).
+    Built with scalars broadcast: Λ = λI, K_s = kI, Γ = γI, Θ₀ = θ₀·1; the defaults are the
+    paper's adaptive gains (Sec. V-A).
+    """
+
+    lam: Float[Array, "2 2"]
+    ks: Float[Array, " n"]
+    gamma: Float[Array, "beta beta"]
+    theta0: Float[Array, " beta"]
+    pinv_threshold: Float[Array, ""]
+    pinv_max_damping: Float[Array, ""]
+    adaptation_gains: Float[Array, " n"] | None
+    feedforward: bool = eqx.field(static=True)
+
+    def __init__(self, robot: Robot, *, lam=18.0, ks=1.0, gamma=2.75, theta0=0.05, adaptation_gains=None,
+                 feedforward: bool = True, pinv_threshold=0.0, pinv_max_damping=0.0):
+        g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
+        self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
+        self.pinv_threshold, self.pinv_max_damping = g.pinv_threshold, g.pinv_max_damping
+        beta = robot.structure.n_theta
+        self.gamma = _positive_definite("gamma", _as_matrix(_check_finite("gamma", gamma), beta, "controller.gamma"))
+        self.adaptation_gains = None if adaptation_gains is None else _diagonal("adaptation_gains", adaptation_gains,
+                                                                                 robot.n_vars)
+        self.feedforward = bool(feedforward)
+
+    def initial_state(self, plant):
+        """Θ̂(0) = Θ₀."""
+        return self.theta0
+
+    def estimate(self, inputs, Y, state):
+        return state
+
+    def state_rate(self, inputs, Y, state):
+        """``−Γ Y₂ᵀ s`` (eq. 8), or ``−Γ Y₂ᵀ Â s`` with ``adaptation_gains``.  Γ w is unrolled
+        scalar arithmetic: as an array reduction XLA:CPU hands this small product to a library
+        call that dominates the vectorised loop."""
+        s = inputs.s
+        if self.adaptation_gains is not None:
+            ag = _u.unstack(self.adaptation_gains)
+            s = [ag[j] * s[j] for j in range(len(s))]
+        w = _u.unstack(regressor_transpose_times(Y, s, inputs.q[0]))
+        return -jnp.stack([_u.dot(_u.unstack(row), w) for row in _u.unstack(self.gamma)])
+
+
+def robust_term(ctrl: "RobustController", w: Float[Array, " beta"]) -> Float[Array, " beta"]:
+    """u of eq. (12) with w = Y₂ᵀ s: ``−ρ w/‖w‖`` outside the boundary layer ‖w‖ > ε and
+    ``−(ρ/ε) w`` inside it."""
     nw = jnp.sqrt(jnp.sum(w * w))
     safe = jnp.where(nw > ctrl.eps, nw, 1.0)
     return jnp.where(nw > ctrl.eps, -ctrl.rho * w / safe, -(ctrl.rho / ctrl.eps) * w)
 
 
-def theta_estimate(ctrl: Controller, theta_true, theta_hat_state, w):
-    """Θ̂ used in eq. (6) for each controller kind (w = Y₂ᵀ s, used by the robust law)."""
-    if ctrl.kind == "adaptive":
-        return theta_hat_state
-    if ctrl.kind == "exact":
-        return theta_true
-    if ctrl.kind == "nominal":
-        return ctrl.theta0
-    return ctrl.theta0 + robust_term(ctrl, w)  # eq. (9)
+class RobustController(AbstractPassivityController):
+    """Eq. (6) with Θ̂ = Θ₀ + u (eq. 9), u of eq. (12) with bound ``rho`` (ρ ≥ 0) and boundary
+    layer ``eps`` (ε > 0).  Defaults: the paper's robust gains (Sec. V-A, Λ = 12I)."""
+
+    lam: Float[Array, "2 2"]
+    ks: Float[Array, " n"]
+    rho: Float[Array, ""]
+    eps: Float[Array, ""]
+    theta0: Float[Array, " beta"]
+    pinv_threshold: Float[Array, ""]
+    pinv_max_damping: Float[Array, ""]
+    feedforward: bool = eqx.field(static=True)
+
+    def __init__(self, robot: Robot, *, lam=12.0, ks=1.0, rho=8.0, eps=0.1, theta0=0.05, feedforward: bool = True,
+                 pinv_threshold=0.0, pinv_max_damping=0.0):
+        g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
+        self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
+        self.pinv_threshold, self.pinv_max_damping = g.pinv_threshold, g.pinv_max_damping
+        self.rho = _nonnegative("rho", rho)
+        self.eps = _positive("eps", eps)
+        self.feedforward = bool(feedforward)
+
+    def estimate(self, inputs, Y, state):
+        w = regressor_transpose_times(Y, inputs.s, inputs.q[0])  # Y₂ᵀ s
+        return self.theta0 + robust_term(self, w)
+
+    def default_solver(self, rtol, atol):
+        """:class:`~hyriso_jax.solvers.ESDIRK5`: inside the boundary layer the loop is stiff
+        (gain ρ/ε), which explicit solvers cross only in tiny steps."""
+        return ESDIRK5(rtol=rtol, atol=atol)
+
+    def sample_metrics(self, plant_theta):
+        """``theta_error_norm`` and ``bound_holds``: whether ‖Θ₀ − Θ₂‖ ≤ ρ (eq. 11)."""
+        m = super().sample_metrics(plant_theta)
+        m["bound_holds"] = m["theta_error_norm"] <= self.rho
+        return m
 
 
-def adaptation_input(ctrl: Controller, s):
-    """What the adaptation law projects on Y₂ᵀ: s (eq. 8), or Â s with ``adaptation_gains``."""
-    return s if ctrl.adaptation_gains is None else ctrl.adaptation_gains * s
+class ExactController(AbstractPassivityController):
+    """Eq. (6) with Θ̂ the plant's true Θ₂: a baseline that knows the plant, by design."""
+
+    lam: Float[Array, "2 2"]
+    ks: Float[Array, " n"]
+    theta0: Float[Array, " beta"]
+    pinv_threshold: Float[Array, ""]
+    pinv_max_damping: Float[Array, ""]
+    feedforward: bool = eqx.field(static=True)
+
+    def __init__(self, robot: Robot, *, lam=18.0, ks=1.0, theta0=0.05, feedforward: bool = True, pinv_threshold=0.0,
+                 pinv_max_damping=0.0):
+        g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
+        self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
+        self.pinv_threshold, self.pinv_max_damping = g.pinv_threshold, g.pinv_max_damping
+        self.feedforward = bool(feedforward)
+
+    def estimate(self, inputs, Y, state):
+        return theta(inputs.plant)
 
 
-def adaptation_rate(ctrl: Controller, w):
-    """Θ̂̇ = −Γ w with w = Y₂ᵀ ``adaptation_input(s)``: −Γ Y₂ᵀ s (eq. 8) or −Γ Y₂ᵀ Â s.
+class NominalController(AbstractPassivityController):
+    """Eq. (6) with Θ̂ = Θ₀ fixed: a baseline without adaptation or robust term."""
 
-    Γ w on unrolled scalars: as an array reduction, XLA on CPU hands this small matrix-vector
-    product to a library kernel that cost 18 % of the vmapped closed-loop right-hand side."""
-    wl = _u.unstack(w)
-    return -jnp.stack([_u.dot(_u.unstack(row), wl) for row in _u.unstack(ctrl.gamma)])
+    lam: Float[Array, "2 2"]
+    ks: Float[Array, " n"]
+    theta0: Float[Array, " beta"]
+    pinv_threshold: Float[Array, ""]
+    pinv_max_damping: Float[Array, ""]
+    feedforward: bool = eqx.field(static=True)
+
+    def __init__(self, robot: Robot, *, lam=18.0, ks=1.0, theta0=0.05, feedforward: bool = True, pinv_threshold=0.0,
+                 pinv_max_damping=0.0):
+        g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
+        self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
+        self.pinv_threshold, self.pinv_max_damping = g.pinv_threshold, g.pinv_max_damping
+        self.feedforward = bool(feedforward)
+
+    def estimate(self, inputs, Y, state):
+        return self.theta0
+

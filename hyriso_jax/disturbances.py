@@ -1,12 +1,15 @@
-"""External tip forces F(t) acting on the plant.
+"""Disturbances acting on the plant: external tip forces F(t).
 
-By default F enters the physical dynamics (eq. 1) as ``+ J(q)ᵀ F``; with ``entry="scaled"`` it
-enters the scaled dynamics (eq. 2) instead, i.e. ``+ A J(q)ᵀ F`` in eq. (1) (the paper does not
-say which it used).
+A disturbance is an :class:`AbstractDisturbance`: the closed loop adds its
+:meth:`~AbstractDisturbance.joint_forces` to the right side of eq. (1).  The built-in tip
+forces (:class:`StepForce`, :class:`ForceFunction`, final) enter the physical dynamics (eq. 1)
+as ``+ J(q)ᵀ F`` by default; with ``entry="scaled"`` they enter the scaled dynamics (eq. 2)
+instead, i.e. ``+ A J(q)ᵀ F`` in eq. (1) (the paper does not say which it used).
 """
 
 from __future__ import annotations
 
+import abc
 from typing import Callable
 
 import equinox as eqx
@@ -16,27 +19,49 @@ from jaxtyping import Array, Float
 ENTRIES = ("physical", "scaled")
 
 
-class TipForce(eqx.Module):
-    """Base class: a tip force ``F(t) -> (2,)`` and the times where it jumps."""
+class AbstractDisturbance(eqx.Module):
+    """A disturbance on the plant: generalised forces added to the right side of eq. (1).
 
-    entry: str = eqx.field(static=True, default="physical", kw_only=True)
+    Subclass it and implement :meth:`joint_forces`; override :meth:`breakpoints` if the
+    disturbance jumps (the step-size controller then steps onto those times).
+    """
 
-    def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def joint_forces(self, t: Float[Array, ""], J: list, gains: list) -> list:
+        """The generalised forces (``n`` scalars) at time t, given the tip Jacobian J (``[2][n]``
+        scalars) and the actuator gains A (``n`` scalars, the diagonal of A)."""
 
     def breakpoints(self) -> Float[Array, " k"]:
+        """Times at which the disturbance jumps (none here)."""
         return jnp.zeros((0,))
+
+
+class AbstractTipForce(AbstractDisturbance):
+    """A tip force ``F(t)`` (``2``) entering eq. (1) as ``Jᵀ F`` (``entry="physical"``) or eq. (2)
+    as ``Jᵀ F``, i.e. ``A Jᵀ F`` in eq. (1) (``entry="scaled"``)."""
+
+    entry: eqx.AbstractVar[str]
+
+    @abc.abstractmethod
+    def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
+        """F(t)."""
+
+    def joint_forces(self, t, J, gains):
+        F = self(t)
+        JtF = [J[0][j] * F[0] + J[1][j] * F[1] for j in range(len(gains))]
+        return JtF if self.entry == "physical" else [gains[j] * JtF[j] for j in range(len(gains))]
 
     def __check_init__(self):
         if self.entry not in ENTRIES:
             raise ValueError(f"disturbance.entry: unknown {self.entry!r}; allowed: {list(ENTRIES)}")
 
 
-class StepForce(TipForce):
+class StepForce(AbstractTipForce):
     """A constant force switched on at ``onset`` (paper: F = [−2, 1] N from t = 8 s)."""
 
     force: Float[Array, " 2"]
     onset: Float[Array, ""]
+    entry: str = eqx.field(static=True)
 
     def __init__(self, force=(-2.0, 1.0), onset=8.0, *, entry="physical"):
         self.force = jnp.asarray(force, dtype=float)
@@ -50,7 +75,7 @@ class StepForce(TipForce):
         return self.onset[None]
 
 
-class ForceFunction(TipForce):
+class ForceFunction(AbstractTipForce):
     """A general time-dependent force from a JAX-traceable callable ``fn(t) -> (2,)``.
 
     ``jumps`` lists the times where ``fn`` is discontinuous (for the step-size controller).
@@ -60,6 +85,7 @@ class ForceFunction(TipForce):
 
     fn: Callable
     jumps: Float[Array, " k"]
+    entry: str = eqx.field(static=True)
 
     def __init__(self, fn, jumps=(), *, entry="physical"):
         self.fn = fn

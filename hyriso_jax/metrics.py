@@ -6,6 +6,7 @@ run (a run stopped by a terminal event counts up to its end).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
@@ -13,8 +14,8 @@ from .simulation import STATUS, Scenario, Trajectory
 
 SCALAR_METRICS = (
     "rms_error",
-    "rms_error_after_4s",
-    "max_error_after_4s",
+    "rms_error_after_transient",
+    "max_error_after_transient",
     "final_error",
     "min_obstacle_distance",
     "collided",
@@ -39,10 +40,11 @@ def trapezoid(y, t, w):
 def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
                 near_singular: float = 1e-3) -> dict[str, Array]:
     """The metrics of one run (see ``SCALAR_METRICS``; also ``peak_abs_p`` per actuator,
-    ``min_distance_per_pair`` (points × obstacles) and ``final_theta_hat`` where adaptive).
+    ``min_distance_per_pair`` (points × obstacles) and ``final_controller_state`` for a
+    controller with a state, e.g. Θ̂ of the adaptive law).
 
-    ``rms_error`` is sqrt of the time mean of ‖e‖² over the whole run; the ``_after_4s`` ones
-    start at ``transient`` seconds.  ``t_near_singular`` is the first saved time at which
+    ``rms_error`` is sqrt of the time mean of ‖e‖² over the whole run; the ``_after_transient``
+    ones start at ``transient`` seconds.  ``t_near_singular`` is the first saved time at which
     σ_min(J) < ``near_singular`` (the end of the run if a singular-Jacobian stop came between
     two save points; inf if neither happened).
     """
@@ -57,8 +59,8 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
     out = {
         "rms_error": jnp.sqrt(trapezoid(en2, t, w) / duration),
         # undefined (NaN) for a run that ends before the transient window does
-        "rms_error_after_4s": jnp.where(jnp.any(late > 0), jnp.sqrt(trapezoid(en2, t, late) / late_duration), jnp.nan),
-        "max_error_after_4s": jnp.where(jnp.any(late > 0), jnp.max(jnp.where(late > 0, en, 0.0)), jnp.nan),
+        "rms_error_after_transient": jnp.where(jnp.any(late > 0), jnp.sqrt(trapezoid(en2, t, late) / late_duration), jnp.nan),
+        "max_error_after_transient": jnp.where(jnp.any(late > 0), jnp.max(jnp.where(late > 0, en, 0.0)), jnp.nan),
         "final_error": en[last],
         "effort": trapezoid(jnp.sum(jnp.where(traj.valid[:, None], traj.p, 0.0) ** 2, -1), t, w),
         "peak_abs_p": jnp.max(jnp.where(traj.valid[:, None], jnp.abs(traj.p), 0.0), axis=0),
@@ -88,8 +90,8 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
         out["joint_limit_violation"] = jnp.max(over)
     else:
         out["joint_limit_violation"] = jnp.zeros((), t.dtype)
-    if traj.theta_hat is not None:
-        out["final_theta_hat"] = traj.theta_hat[last]
+    if traj.controller_state is not None:
+        out["final_controller_state"] = jax.tree.map(lambda x: x[last], traj.controller_state)
     return out
 
 

@@ -79,7 +79,7 @@ def _ratio(a, b):
 
 def judge_claims(m: Mapping[str, Mapping[str, float]]) -> list[Claim]:
     """Verdicts on the three claims from the metrics of the eight runs (keys ``RUN_NAMES``)."""
-    key = "rms_error_after_4s"
+    key = "rms_error_after_transient"
     out = []
     r = _ratio(m["circle_robust"][key], m["circle_adaptive"][key])
     v = VERDICTS[0] if 0.5 <= r <= 2 else VERDICTS[1] if 0.25 <= r <= 4 else VERDICTS[2]
@@ -106,7 +106,7 @@ def judge_claims(m: Mapping[str, Mapping[str, float]]) -> list[Claim]:
     return out
 
 
-_TABLE_KEYS = ("rms_error", "rms_error_after_4s", "max_error_after_4s", "final_error", "min_obstacle_distance",
+_TABLE_KEYS = ("rms_error", "rms_error_after_transient", "max_error_after_transient", "final_error", "min_obstacle_distance",
                "collided", "effort", "min_singular_value_J", "n_steps", "status_name", "wall_s")
 
 

@@ -1,10 +1,13 @@
-"""Task-space references X_d(t); Ẋ_d comes from JAX (``reference_velocity``), never by hand.
+"""Task-space references X_d(t); Ẋ_d comes from JAX (:func:`reference_velocity`), never by hand.
 
-Every reference is an ``equinox.Module`` with numeric leaves, ``__call__(t) -> (2,)`` and
-``breakpoints()``: the times where X_d is not smooth (handed to the step-size controller).
+Every reference is an :class:`AbstractReference`: numeric leaves, ``__call__(t) -> (2,)`` and
+``breakpoints()``, the times where X_d is not smooth (the step-size controller steps onto them).
+Write your own by subclassing :class:`AbstractReference`; the built-in ones are final.
 """
 
 from __future__ import annotations
+
+import abc
 
 import equinox as eqx
 import jax
@@ -15,18 +18,19 @@ from jaxtyping import Array, Float
 from ._unrolled import sincos
 
 
-class Reference(eqx.Module):
-    """Base class: a task-space reference X_d(t)."""
+class AbstractReference(eqx.Module):
+    """A task-space reference X_d(t) (``2``), differentiable in t (Ẋ_d by ``jax.jvp``)."""
 
+    @abc.abstractmethod
     def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
-        raise NotImplementedError
+        """X_d(t)."""
 
     def breakpoints(self) -> Float[Array, " k"]:
         """Times at which X_d has a kink (none for smooth references)."""
         return jnp.zeros((0,))
 
 
-class Circle(Reference):
+class Circle(AbstractReference):
     """``X_d = center + [rx sin(ω t + φ₀), ry cos(ω t + φ₀)]`` (the paper's oblique circle:
     center (−0.75, 2.5), rx = 1.75, ry = 1, ω = π/4)."""
 
@@ -46,7 +50,7 @@ class Circle(Reference):
         return self.center + self.radii * jnp.stack(sincos(w))
 
 
-class Waypoints(Reference):
+class Waypoints(AbstractReference):
     """Piecewise-linear path through ``points`` at ``times`` (held constant before the first and
     after the last time): the paper's Table I is ``paper_lines()``."""
 
@@ -58,6 +62,8 @@ class Waypoints(Reference):
         points = np.asarray(points, dtype=float)
         if times.ndim != 1 or points.shape != (times.shape[0], 2):
             raise ValueError(f"waypoints: times must be (k,) and points (k, 2); got {times.shape} and {points.shape}")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(points))):
+            raise ValueError("waypoints: times and points must be finite")
         if np.any(np.diff(times) <= 0):
             raise ValueError(f"waypoints.times: must be strictly increasing, got {times.tolist()}")
         self.times = jnp.asarray(times)
@@ -70,7 +76,7 @@ class Waypoints(Reference):
         return self.times
 
 
-class SetPoint(Reference):
+class SetPoint(AbstractReference):
     """A constant target."""
 
     point: Float[Array, " 2"]
@@ -94,6 +100,6 @@ def paper_lines() -> Waypoints:
     return Waypoints(times, points)
 
 
-def reference_velocity(ref: Reference, t: Float[Array, ""]) -> tuple[Float[Array, " 2"], Float[Array, " 2"]]:
+def reference_velocity(ref: AbstractReference, t: Float[Array, ""]) -> tuple[Float[Array, " 2"], Float[Array, " 2"]]:
     """``(X_d(t), Ẋ_d(t))`` by one forward-mode derivative."""
     return jax.jvp(ref, (t,), (jnp.ones_like(t),))

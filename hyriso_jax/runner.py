@@ -16,11 +16,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import RunConfig
 from .kinematics import robot_shape
 from .metrics import run_metrics, status_name
-from .simulation import Scenario, SolverConfig, Trajectory, simulate, solver_for
+from .simulation import Scenario, SolverConfig, Trajectory, resolve_solver, simulate
 from .xla_flags import filter_jit
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """A validated run: ``scenario`` (the pytree ``simulate`` takes), ``solver``, a ``name`` and
+    the ``source`` it came from (a file name, or any label)."""
+
+    name: str
+    scenario: Scenario
+    solver: SolverConfig
+    source: str = "<python>"
+
+    def __repr__(self):
+        return f"RunConfig({self.name!r} from {self.source})"
 
 
 @dataclasses.dataclass
@@ -55,8 +68,23 @@ def execute(rc: RunConfig) -> RunResult:
     metrics = {k: (v.item() if v.ndim == 0 else v) for k, v in metrics.items()}
     metrics["status_name"] = status_name(metrics["status"])
     metrics["wall_s"] = wall
-    metrics["solver"] = solver_for(rc.solver.solver, rc.scenario.controller.kind)
+    metrics["solver"] = solver_name(resolve_solver(rc.solver, rc.scenario.controller))
     return RunResult(rc.name, traj, metrics, wall, rc.solver)
+
+
+def solver_name(solver) -> str:
+    """A solver's name for reports: its class name in lower case (``tsit5``, ``esdirk5``), with
+    ``diffrax_`` before a diffrax solver whose name the library's own solvers share."""
+    name = type(solver).__name__.lower()
+    own = {"tsit5", "adams", "rodas4", "esdirk5"}
+    return f"diffrax_{name}" if name in own and type(solver).__module__.startswith("diffrax") else name
+
+
+def _named_leaves(state) -> list[tuple[str, object]]:
+    """The leaves of a controller state named ``controller_state[...]`` by their pytree path
+    (a single array is ``controller_state``)."""
+    flat = jax.tree_util.tree_flatten_with_path(state)[0]
+    return [("controller_state" + jax.tree_util.keystr(path), leaf) for path, leaf in flat]
 
 
 def to_jsonable(x):
@@ -99,8 +127,9 @@ def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -
     """The saved arrays of a run plus robot shapes at ``n_poses`` instants (for the figures)."""
     tr = result.trajectory
     out = {k: np.asarray(getattr(tr, k)) for k in ("t", "q", "qd", "x", "xd", "e", "p", "s", "sigma_min")}
-    if tr.theta_hat is not None:
-        out["theta_hat"] = np.asarray(tr.theta_hat)
+    if tr.controller_state is not None:
+        for k, leaf in _named_leaves(tr.controller_state):
+            out[k] = np.asarray(leaf)
     valid = np.flatnonzero(np.asarray(tr.valid))
     idx = valid[np.linspace(0, len(valid) - 1, n_poses).round().astype(int)]
     q_sel = jnp.asarray(out["q"][idx])

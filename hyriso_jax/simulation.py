@@ -1,4 +1,4 @@
-"""The closed loop: scenario, vector field on (q, q̇[, Θ̂]), diffrax solve, trajectory, status.
+"""The closed loop: scenario, vector field on y = (q, q̇[, controller state]), diffrax solve, trajectory, status.
 
 ``simulate(scenario, config)`` is jit-compiled where it is defined (``eqx.filter_jit``): the
 scenario is a pytree whose numeric leaves (plant parameters, gains, initial state, horizon,
@@ -12,36 +12,29 @@ does not keep the whole batch stepping to ``max_steps``.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
+import math
 from typing import NamedTuple
 
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Float, Int, PyTree
 
 from . import _unrolled as _u
-from .controllers import (
-    Controller,
-    adaptation_input,
-    adaptation_rate,
-    damped_pinv,
-    reference_signals_unrolled,
-    theta_estimate,
-)
-from .disturbances import TipForce
-from .dynamics import actuator_gains, bias_unrolled, mass_matrix_unrolled, parameter_forces_unrolled, solve_spd_unrolled
+from .controllers import AbstractController, ControlInputs, damped_pinv, reference_signals_unrolled
+from .disturbances import AbstractDisturbance
+from .dynamics import actuator_gains, bias_unrolled, mass_matrix_unrolled, solve_spd_unrolled
 from .kinematics import chain_kinematics, tip_jacobian
-from .references import Reference
-from .parameters import regressor_transpose_times, regressor_unrolled, theta
+from .references import AbstractReference
 from .robot import Robot
-from .subtasks import JointLimits, ObstacleAvoidance, Subtask
+from .solvers import ESDIRK5, Adams, Rodas4
+from .subtasks import AbstractSubtask, JointLimits, ObstacleAvoidance
 from .xla_flags import filter_jit
 
 STATUS = ("success", "max_steps", "singular_jacobian", "runaway", "solver_failure")
-SOLVERS = ("auto", "tsit5", "adams", "diffrax_tsit5", "dopri5", "dopri8", "bosh3", "rodas4", "esdirk5", "kvaerno5", "kvaerno3")
-IMPLICIT_SOLVERS = ("rodas4", "esdirk5", "kvaerno5", "kvaerno3")  # a linear solve (and Newton iterations) per step
 
 
 class Scenario(eqx.Module):
@@ -60,13 +53,13 @@ class Scenario(eqx.Module):
     """
 
     plant: Robot
-    controller: Controller
-    reference: Reference
+    controller: AbstractController
+    reference: AbstractReference
     q0: Float[Array, " n"]
     qd0: Float[Array, " n"]
     t1: Float[Array, ""]
-    subtasks: tuple[Subtask, ...] = ()
-    disturbance: TipForce | None = None
+    subtasks: tuple[AbstractSubtask, ...] = ()
+    disturbance: AbstractDisturbance | None = None
     obstacles: ObstacleAvoidance | None = None
     limits: JointLimits | None = None
 
@@ -75,23 +68,24 @@ class Scenario(eqx.Module):
 class SolverConfig:
     """Static configuration of the solve (changing it recompiles).
 
-    ``solver`` one of ``SOLVERS`` (``"auto"``: per controller kind, see :func:`solver_for`, so
-    that one sweep runs each of its controllers on its own solver); ``n_save`` points on the
-    uniform save grid; ``checkpoints`` only matters when the solve is differentiated
-    (``diffrax.RecursiveCheckpointAdjoint``: None = O(log max_steps) checkpoints and
-    recomputation; more checkpoints = less recomputation and more memory, see
-    ``hyriso_jax.tune``).  ``sigma_stop`` and ``qd_stop`` are the terminal events' thresholds
-    (σ_min(J) and ‖q̇‖∞ [rad/s or 1/s]).
-
-    ``qd_stop = 100``: on the adaptive circle with ±20 % plants the successful runs peak at
-    15 rad/s (256 samples; the robust ones at 3.3), while a run that diverges near the singular
-    configuration passes 100 rad/s about 1e-4 s before 1 000 and spent 40–50 % of its steps in
-    between (Tsit5 900 of 1 990), which a vmapped batch waits for: at B = 1024 the batch's
-    maximum fell from 2 404 to 1 933 Tsit5 steps, with the same statuses (the default was 1 000
-    until 2026-12-15; the committed reproduction study keeps that value).
+    Attributes:
+        solver: any ``diffrax.AbstractSolver``, or None for the controller's own choice
+            (:meth:`~hyriso_jax.controllers.AbstractController.default_solver`: Tsit5, and ESDIRK5
+            for the robust law), so that one sweep runs each of its controllers on its own solver.
+        stepsize_controller: any ``diffrax.AbstractStepSizeController``, or None for a PID
+            controller at ``rtol``/``atol`` (see :func:`step_size_controller`).  An adaptive one
+            is wrapped so that it steps onto the reference's and disturbance's breakpoints.
+        rtol, atol: the tolerances of the default step-size controller and of the implicit
+            solvers' Newton iterations.
+        max_steps: the solver's step budget (status ``max_steps`` when exhausted).
+        n_save: points on the uniform save grid (≥ 2).
+        dt0: the first step (None: diffrax's estimate).
+        sigma_stop, qd_stop: the terminal events' thresholds on σ_min(J) and ‖q̇‖∞.
+        checkpoints: only used when the solve is differentiated in reverse mode
+            (``diffrax.RecursiveCheckpointAdjoint``; None: O(log max_steps) checkpoints).
     """
 
-    solver: str = "auto"
+    solver: diffrax.AbstractSolver | None = None
     rtol: float = 1e-6
     atol: float = 1e-8
     max_steps: int = 200_000
@@ -100,104 +94,146 @@ class SolverConfig:
     sigma_stop: float = 1e-4
     qd_stop: float = 100.0
     checkpoints: int | None = None
+    stepsize_controller: diffrax.AbstractStepSizeController | None = None
 
     def __post_init__(self):
-        if self.solver not in SOLVERS:
-            raise ValueError(f"solver: unknown {self.solver!r}; allowed: {list(SOLVERS)}")
-        for name in ("rtol", "atol"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"solver.{name}: must be > 0, got {getattr(self, name)}")
-        if self.max_steps < 1 or self.n_save < 2:
-            raise ValueError("solver.max_steps must be >= 1 and solver.n_save >= 2")
+        if self.solver is not None and not isinstance(self.solver, diffrax.AbstractSolver):
+            raise ValueError(f"solver.solver: expected a diffrax.AbstractSolver or None (the controller's default), "
+                             f"got {self.solver!r}")
+        if self.stepsize_controller is not None and not isinstance(self.stepsize_controller,
+                                                                   diffrax.AbstractStepSizeController):
+            raise ValueError("solver.stepsize_controller: expected a diffrax.AbstractStepSizeController or None "
+                             f"(a PID controller at rtol/atol), got {self.stepsize_controller!r}")
+        for name in ("rtol", "atol", "sigma_stop", "qd_stop"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
+                raise ValueError(f"solver.{name}: expected a finite number > 0, got {v!r}")
+        for name, low in (("max_steps", 1), ("n_save", 2)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"solver.{name}: expected an integer >= {low}, got {v!r}")
+        if self.n_save > MAX_SAVE_POINTS:
+            raise ValueError(f"solver.n_save: at most {MAX_SAVE_POINTS} save points, got {self.n_save}")
+        if self.dt0 is not None and (isinstance(self.dt0, bool) or not isinstance(self.dt0, (int, float))
+                                     or not math.isfinite(self.dt0) or not self.dt0 > 0):
+            raise ValueError(f"solver.dt0: expected a finite number > 0 or None, got {self.dt0!r}")
         if self.checkpoints is not None and not 1 <= self.checkpoints <= self.max_steps:
             raise ValueError(f"solver.checkpoints: must be in [1, max_steps = {self.max_steps}], got {self.checkpoints}")
 
 
+# A save grid this long holds ~1 GB of trajectory per sample in float64: larger is a typo.
+MAX_SAVE_POINTS = 10_000_000
+
+
 class LoopTerms(NamedTuple):
+    """The closed-loop quantities at one (t, y): q̈ and the controller state's rate (the vector
+    field), the input p and sliding variable s (``n``), the tip x, reference xd and error e
+    (``2``), σ_min(J) and the pseudo-inverse's damping μ²."""
+
     qdd: Array
-    theta_hat_dot: Array | None
+    state_rate: PyTree | None
     p: Array
     s: Array
     x: Array
     xd: Array
     e: Array
     sigma_min: Array
-    damping: Array
+    pinv_damping: Array
 
 
-def _state0(sc: Scenario) -> dict:
+STATE_KEY = "xc"  # the controller's own state in y (it sorts after "q" and "qd")
+
+
+def initial_state(sc: Scenario) -> dict:
+    """y(0) = {q, qd[, xc]}: the plant's initial state and the controller's own (``xc``)."""
     y = {"q": sc.q0, "qd": sc.qd0}
-    if sc.controller.kind == "adaptive":
-        y["theta_hat"] = sc.controller.theta0
+    xc = sc.controller.initial_state(sc.plant)
+    if xc is not None:
+        y[STATE_KEY] = xc
     return y
 
 
 def loop_terms(t, y: dict, sc: Scenario) -> LoopTerms:
-    """All closed-loop quantities at (t, y): the plant on its true parameters, eq. (6) on Θ̂.
+    """All closed-loop quantities at (t, y): the plant on its true parameters under the
+    controller's input (eq. 1 with ``A p`` and the disturbance's forces).
 
-    Computed on unrolled scalars (``hyriso_jax._unrolled``) from one :func:`chain_kinematics`
-    at (q, q̇), which the reference signals, the regressor and the plant's dynamics share.
+    Computed on unrolled scalars (``hyriso_jax._unrolled``) from one chain kinematics at
+    (q, q̇), which the reference signals, the controller and the plant's dynamics share.
     """
     q, qd = y["q"], y["qd"]
     ctrl, plant = sc.controller, sc.plant
-    s_ = plant.structure
-    n, like = s_.n_vars, q[0]
+    n, like = plant.structure.n_vars, q[0]
     ql, qdl = _u.unstack(q), _u.unstack(qd)
     ck = _u.barrier(chain_kinematics(plant, ql, qdl))
     rs = _u.barrier(reference_signals_unrolled(ctrl, plant, sc.reference, sc.subtasks, t, q, qd, ck))
     s = [qdl[j] - rs.v[j] for j in range(n)]
-    # the regressor uses the plant's kinematics only (its parameters enter through Θ̂)
-    Y = _u.barrier(regressor_unrolled(s_, parameter_forces_unrolled(plant, ck, ql, rs.v, rs.a)))
-    w = regressor_transpose_times(Y, s, like) if ctrl.kind == "robust" else None  # Y₂ᵀ s
-    th = theta_estimate(ctrl, theta(plant), y.get("theta_hat"), w)
-    thl = _u.unstack(th)
-    ks = _u.unstack(ctrl.ks)
-    p = [_u.dot(Y[j], thl) - ks[j] * s[j] for j in range(n)]  # eq. (6)
+    p, rate = ctrl.control(ControlInputs(t, plant, ql, qdl, ck, rs, s), y.get(STATE_KEY))
+    if isinstance(p, jax.Array):
+        p = _u.unstack(p)
     gains = _u.unstack(actuator_gains(plant))
     tau = [gains[j] * p[j] for j in range(n)]
     if sc.disturbance is not None:
-        F = sc.disturbance(t)
-        JtF = [rs.J[0][j] * F[0] + rs.J[1][j] * F[1] for j in range(n)]
-        tau = [tau[j] + (JtF[j] if sc.disturbance.entry == "physical" else gains[j] * JtF[j]) for j in range(n)]
+        f = sc.disturbance.joint_forces(t, rs.J, gains)
+        tau = [tau[j] + f[j] for j in range(n)]
     M, bias = _u.barrier((mass_matrix_unrolled(plant, ck), bias_unrolled(plant, ck, ql, qdl)))
     qdd = jnp.stack(solve_spd_unrolled(M, [_u.sub(tau[j], bias[j]) for j in range(n)]))
-    thd = None
-    if ctrl.kind == "adaptive":
-        thd = adaptation_rate(ctrl, regressor_transpose_times(Y, _u.unstack(adaptation_input(ctrl, jnp.stack(s))), like))
     st = lambda v: _u.stack(v, like)  # noqa: E731
-    return LoopTerms(qdd, thd, st(p), st(s), st(rs.x), st(rs.xd), st(rs.e), rs.sigma_min, rs.damping)
+    return LoopTerms(qdd, rate, st(p), st(s), st(rs.x), st(rs.xd), st(rs.e), rs.sigma_min, rs.pinv_damping)
 
 
-def vector_field(t, y: dict, sc: Scenario) -> dict:
-    """dy/dt of the closed loop on y = {q, qd[, theta_hat]}."""
+class AbstractRunningCost(eqx.Module):
+    """Running costs integrated with the closed loop as extra states ``y["cost"]`` (a dict of
+    scalars), so that an objective needs no saved trajectory (the tuner's)."""
+
+    @abc.abstractmethod
+    def initial(self, sc: Scenario) -> dict[str, Array]:
+        """The integrals at t = 0 (zeros, one per cost term)."""
+
+    @abc.abstractmethod
+    def rates(self, t, y: dict, terms: LoopTerms, sc: Scenario) -> dict[str, Array]:
+        """The integrands at (t, y), given the closed loop's :class:`LoopTerms`."""
+
+
+def vector_field(t, y: dict, args) -> dict:
+    """dy/dt of the closed loop on y = {q, qd[, xc][, cost]}; ``args`` is the scenario, or
+    ``(scenario, running_cost)`` to integrate a :class:`AbstractRunningCost` along."""
+    sc, cost = args if isinstance(args, tuple) else (args, None)
     lt = loop_terms(t, y, sc)
     dy = {"q": y["qd"], "qd": lt.qdd}
-    if "theta_hat" in y:
-        dy["theta_hat"] = lt.theta_hat_dot
+    if STATE_KEY in y:
+        dy[STATE_KEY] = lt.state_rate
+    if cost is not None:
+        dy["cost"] = cost.rates(t, y, lt, sc)
     return dy
 
 
 # A nested jit: diffrax and its adjoint trace the vector field many times (stages, error
 # estimate, interpolation, the backward pass); as a jit-wrapped function its jaxpr is traced once
-# per shape and reused, which halves the tracing time of a differentiated solve.  XLA inlines it.
+# per shape and reused.  XLA inlines it.
 _vector_field_jit = eqx.filter_jit(vector_field)
 
 
 class Trajectory(eqx.Module):
-    """A closed-loop run on the uniform save grid (points after a terminal event are invalid:
-    ``valid`` is False there and the arrays hold NaN)."""
+    """A closed-loop run on the uniform save grid of ``T`` points.
+
+    Points after a terminal event are invalid: ``valid`` is False there and the arrays hold
+    NaN.  ``controller_state`` is the controller's own state (Θ̂, ``T × β``, for the adaptive
+    law; None for a law without state); ``pinv_damping`` the damping μ² of the pseudo-inverse;
+    ``obstacle_distance`` (``T × points × obstacles``) is present when the scenario monitors
+    obstacles.  ``status`` is an index into ``STATUS``.
+    """
 
     t: Float[Array, " T"]
     q: Float[Array, "T n"]
     qd: Float[Array, "T n"]
-    theta_hat: Float[Array, "T beta"] | None
+    controller_state: PyTree | None
     x: Float[Array, "T 2"]
     xd: Float[Array, "T 2"]
     e: Float[Array, "T 2"]
     p: Float[Array, "T n"]
     s: Float[Array, "T n"]
     sigma_min: Float[Array, " T"]
-    damping: Float[Array, " T"]
+    pinv_damping: Float[Array, " T"]
     obstacle_distance: Float[Array, "T p m"] | None
     valid: Array
     status: Int[Array, ""]
@@ -206,74 +242,41 @@ class Trajectory(eqx.Module):
     n_rejected: Int[Array, ""]
 
 
-def solver_for(name: str, kind: str) -> str:
-    """The solver ``name`` stands for under a controller of ``kind``: ``"auto"`` is ESDIRK5 for
-    the stiff robust loop (boundary layer ρ/ε) and Tsit5 for every other loop.
-
-    ``"adams"`` is about twice as fast as Tsit5 on wide batches of the adaptive loop but not the
-    default: its step sequence is sensitive to rounding (a 1e-15 relative change of q(0) moved
-    the adaptive circle's step count by up to 1 % and Θ̂(24 s) by 1e-8 … 4e-7 relative, against
-    1e-14 and the same steps under Tsit5), so a sample's results in batches of other widths, on
-    other device counts or alone agree only to about a tenth of the tolerance."""
-    if name != "auto":
-        return name
-    return "esdirk5" if kind == "robust" else "tsit5"
+IMPLICIT_SOLVERS = (diffrax.AbstractImplicitSolver, ESDIRK5, Rodas4)
 
 
-def _solver(config: SolverConfig, kind: str, reverse_mode: bool = False):
-    """The diffrax solver of ``config`` for a loop under a controller of ``kind``.
-
-    ``reverse_mode``: the solve will be differentiated in reverse mode (the tuner).  Tsit5 is
-    then diffrax's own: the backward pass through ``solvers.Tsit5``'s stage loop (a ``cond``
-    inside a scan) was 1.6× slower (tuning gradient, B = 8, 4 s, one process each, 2026-12-15:
-    1.64 s against 1.04 s; B = 64, 24 s, the benchmark runs of 12:57 and 11:38: 28.9 s against
-    15.6 s), while its forward advantage is in wide vmapped batches.  Reverse mode through
-    ``Adams`` works but has not been measured."""
-    name = solver_for(config.solver, kind)
-    if name == "tsit5" and reverse_mode:
-        name = "diffrax_tsit5"
-    if name == "tsit5":
-        from .solvers import Tsit5
-
-        return Tsit5()
-    if name == "adams":
-        from .solvers import Adams
-
-        return Adams()
-    if name == "rodas4":
-        from .solvers import Rodas4
-
-        return Rodas4()
-    if name == "esdirk5":
-        from .solvers import ESDIRK5
-
-        return ESDIRK5(rtol=config.rtol, atol=config.atol)
-    if name in ("kvaerno5", "kvaerno3"):
-        import optimistix as optx
-
-        root = optx.Newton(rtol=config.rtol, atol=config.atol)
-        cls = diffrax.Kvaerno5 if name == "kvaerno5" else diffrax.Kvaerno3
-        return cls(root_finder=root)
-    return {"diffrax_tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "bosh3": diffrax.Bosh3}[name]()
+def resolve_solver(config: SolverConfig, controller: AbstractController) -> diffrax.AbstractSolver:
+    """The solver a loop under ``controller`` runs on: ``config.solver``, or the controller's
+    :meth:`~hyriso_jax.controllers.AbstractController.default_solver` when that is None."""
+    if config.solver is not None:
+        return config.solver
+    return controller.default_solver(config.rtol, config.atol)
 
 
-def _step_size_controller(config: SolverConfig, solver, jumps: Array | None):
-    """diffrax's PID controller at the config's tolerances, stepping onto ``jumps`` if given.
-
-    An I controller (diffrax's default) for the one-step methods.  ``Adams`` gets a PI
-    controller, as its error estimate is noisier from step to step (on the adaptive circle,
-    24 s, rtol 1e-6, it rejected 414 of 1 944 steps under the I controller and 147 of 1 770 with
-    pcoeff = icoeff = 0.3), and steps that at most double: its divided differences amplify
-    rounding on strongly graded grids (after the tiny first steps, ratios of 10 left errors of
-    3e-11 in steps that should integrate a cubic exactly), as in Shampine & Gordon's DE/STEP."""
-    from .solvers import Adams
-
-    coefficients = dict(pcoeff=0.3, icoeff=0.3, factormax=2.0) if isinstance(solver, Adams) else {}
-    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol, **coefficients)
-    return pid if jumps is None else diffrax.ClipStepSizeController(pid, jump_ts=jumps)
+def is_implicit(solver: diffrax.AbstractSolver) -> bool:
+    """Whether a step of ``solver`` solves a linear or nonlinear system (``IMPLICIT_SOLVERS``)."""
+    return isinstance(solver, IMPLICIT_SOLVERS)
 
 
-def _jump_times(sc: Scenario, extra=()) -> Array | None:
+def step_size_controller(config: SolverConfig, solver, jumps: Array | None):
+    """``config.stepsize_controller``, or diffrax's PID controller at the config's tolerances,
+    stepping onto ``jumps`` if given.
+
+    The default is an I controller (diffrax's default) for one-step methods; :class:`Adams`
+    gets a PI controller and steps that at most double, since its error estimate is noisier from
+    step to step and its divided differences amplify rounding on strongly graded grids (as in
+    Shampine & Gordon's DE/STEP)."""
+    ctrl = config.stepsize_controller
+    if ctrl is None:
+        coefficients = dict(pcoeff=0.3, icoeff=0.3, factormax=2.0) if isinstance(solver, Adams) else {}
+        ctrl = diffrax.PIDController(rtol=config.rtol, atol=config.atol, **coefficients)
+    if jumps is None or not isinstance(ctrl, diffrax.AbstractAdaptiveStepSizeController):
+        return ctrl
+    return diffrax.ClipStepSizeController(ctrl, jump_ts=jumps)
+
+
+def jump_times(sc: Scenario, extra=()) -> Array | None:
+    """The reference's and disturbance's breakpoints (and ``extra`` times) inside (0, t1)."""
     parts = [sc.reference.breakpoints(), *extra]
     if sc.disturbance is not None:
         parts.append(sc.disturbance.breakpoints())
@@ -284,9 +287,13 @@ def _jump_times(sc: Scenario, extra=()) -> Array | None:
     return jnp.where((ts > 0) & (ts < sc.t1), ts, sc.t1 + 1.0)
 
 
-def _events(config: SolverConfig):
+def terminal_events(config: SolverConfig) -> diffrax.Event:
+    """Stop on a singular Jacobian (σ_min(J) < ``sigma_stop``) or a runaway (‖q̇‖∞ >
+    ``qd_stop`` or a non-finite state), so that one bad member of a vmapped batch does not keep
+    the whole batch stepping to ``max_steps``."""
+
     def singular(t, y, args, **kw):
-        sc = args[0] if isinstance(args, tuple) else args  # args = scenario or (scenario, extra)
+        sc = args[0] if isinstance(args, tuple) else args
         J = tip_jacobian(sc.plant, y["q"])
         return damped_pinv(J, 0.0, 0.0)[1] < config.sigma_stop
 
@@ -298,14 +305,29 @@ def _events(config: SolverConfig):
     return diffrax.Event({"singular": singular, "runaway": runaway})
 
 
-def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
-    y0 = _state0(sc)
+def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | None = None,
+          solver: diffrax.AbstractSolver | None = None, saveat: diffrax.SaveAt | None = None,
+          extra_jumps=(), adjoint: diffrax.AbstractAdjoint | None = None) -> diffrax.Solution:
+    """``diffrax.diffeqsolve`` of the closed loop of ``sc`` from t = 0 to ``sc.t1`` (never raises).
+
+    By default the solution is saved on the uniform grid of ``config.n_save`` points, on
+    :func:`resolve_solver`'s solver, with reverse-mode differentiation through
+    ``diffrax.RecursiveCheckpointAdjoint``.  ``cost`` integrates a running cost along (its
+    integrals in ``ys["cost"]``); ``extra_jumps`` are further times to step onto.
+    """
+    y0 = initial_state(sc)
+    args = sc
+    if cost is not None:
+        y0["cost"] = cost.initial(sc)
+        args = (sc, cost)
     dtype = sc.q0.dtype
     t0 = jnp.zeros((), dtype)
-    ts = jnp.linspace(t0, sc.t1, config.n_save)
-    solver = _solver(config, sc.controller.kind)
-    stepsize = _step_size_controller(config, solver, _jump_times(sc))
-    events = _events(config)
+    if saveat is None:
+        saveat = diffrax.SaveAt(ts=jnp.linspace(t0, sc.t1, config.n_save))
+    solver = resolve_solver(config, sc.controller) if solver is None else solver
+    stepsize = step_size_controller(config, solver, jump_times(sc, extra_jumps))
+    if adjoint is None:
+        adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field_jit),
         solver,
@@ -313,17 +335,19 @@ def _solve(sc: Scenario, config: SolverConfig) -> diffrax.Solution:
         sc.t1,
         config.dt0,
         y0,
-        args=sc,
-        saveat=diffrax.SaveAt(ts=ts),
+        args=args,
+        saveat=saveat,
         stepsize_controller=stepsize,
         max_steps=config.max_steps,
         throw=False,
-        event=events,
-        adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints),
+        event=terminal_events(config),
+        adjoint=adjoint,
     )
 
 
-def _status(sol: diffrax.Solution) -> Array:
+def solution_status(sol: diffrax.Solution) -> Array:
+    """The status code (``STATUS``) of a solve: success, max_steps, a terminal event, or another
+    solver failure."""
     R = diffrax.RESULTS
     ev = sol.event_mask
     code = jnp.where(sol.result == R.successful, 0, jnp.where(sol.result == R.max_steps_reached, 1, 4))
@@ -333,8 +357,10 @@ def _status(sol: diffrax.Solution) -> Array:
     return code.astype(jnp.int32)
 
 
-def _trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Trajectory:
-    y0 = _state0(sc)
+def trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Trajectory:
+    """The :class:`Trajectory` of a solve on the uniform save grid (the closed-loop quantities
+    recomputed at the saved states)."""
+    y0 = initial_state(sc)
     t = jnp.linspace(jnp.zeros((), sc.t1.dtype), sc.t1, config.n_save)  # the grid (diffrax puts inf past an event)
     valid = jnp.all(jnp.stack([jnp.all(jnp.isfinite(l), axis=tuple(range(1, l.ndim))) for l in jax.tree.leaves(sol.ys)]), 0)
     ys = jax.tree.map(lambda l, l0: jnp.where(valid.reshape((-1,) + (1,) * (l.ndim - 1)), l, l0), sol.ys, y0)
@@ -345,21 +371,22 @@ def _trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Tr
         dist = nan(jax.vmap(lambda qi: sc.obstacles.distances(sc.plant, qi))(ys["q"]))
     t_end = jnp.max(jnp.where(valid, t, t[0]))
     stats = sol.stats
+    xc = ys.get(STATE_KEY)
     return Trajectory(
         t=t,
         q=nan(ys["q"]),
         qd=nan(ys["qd"]),
-        theta_hat=nan(ys["theta_hat"]) if "theta_hat" in ys else None,
+        controller_state=None if xc is None else jax.tree.map(nan, xc),
         x=nan(lt.x),
         xd=nan(lt.xd),
         e=nan(lt.e),
         p=nan(lt.p),
         s=nan(lt.s),
         sigma_min=nan(lt.sigma_min),
-        damping=nan(lt.damping),
+        pinv_damping=nan(lt.pinv_damping),
         obstacle_distance=dist,
         valid=valid,
-        status=_status(sol),
+        status=solution_status(sol),
         t_end=t_end,
         n_steps=stats["num_steps"],
         n_rejected=stats["num_rejected_steps"],
@@ -368,5 +395,11 @@ def _trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Tr
 
 @filter_jit
 def simulate(scenario: Scenario, config: SolverConfig = SolverConfig()) -> Trajectory:
-    """Integrate the closed loop of ``scenario`` and return its :class:`Trajectory`."""
-    return _trajectory(scenario, config, _solve(scenario, config))
+    """Integrate the closed loop of ``scenario`` and return its :class:`Trajectory`.
+
+    jit-compiled where it is defined: the scenario's numeric leaves (plant parameters, gains,
+    initial state, horizon, reference and obstacle data) never cause a retrace; ``config`` and
+    the scenario's structure (its classes and static fields) are static.  Never raises: a failed
+    solve is a status code (``STATUS``) next to the trajectory.
+    """
+    return trajectory(scenario, config, solve(scenario, config))

@@ -41,14 +41,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import RunConfig
-from .controllers import Controller, paper_controller
+from .controllers import AbstractController, AdaptiveController, RobustController
 from .disturbances import ENTRIES, StepForce
 from .paper import VERDICTS
 from .simulation import Scenario
 from .subtasks import JointCentring, ObstacleAvoidance
 
 HOLDS, FAILS = 0.9, 0.5
-KEY = "rms_error_after_4s"
+KEY = "rms_error_after_transient"
 
 Table = Mapping[str, Mapping[str, np.ndarray]]
 
@@ -311,15 +311,15 @@ def with_obstacle_subtask(sc: Scenario, weight: float) -> Scenario:
     return _replace_subtask_weight(sc, ObstacleAvoidance, weight)
 
 
-def study_controllers(robot, **overrides) -> dict[str, Controller]:
+def study_controllers(robot, **overrides) -> dict[str, AbstractController]:
     """The paper's two controllers (Sec. V-A) in the study's form: the adaptive one carries
     Â = 1, which is eq. (8) exactly and lets :func:`with_adaptation_gains` vary Â as a leaf.
     ``overrides`` apply to both (e.g. ``feedforward=False``)."""
-    return {"adaptive": paper_controller("adaptive", robot, adaptation_gains=1.0, **overrides),
-            "robust": paper_controller("robust", robot, **overrides)}
+    return {"adaptive": AdaptiveController(robot, adaptation_gains=1.0, **overrides),
+            "robust": RobustController(robot, **overrides)}
 
 
-def with_adaptation_gains(ctrl: Controller, gains) -> Controller:
+def with_adaptation_gains(ctrl: AdaptiveController, gains) -> AbstractController:
     """Θ̂̇ = −Γ Y₂ᵀ Â s with Â = diag(``gains``) (ones: eq. 8 as printed)."""
     if ctrl.adaptation_gains is None:
         raise ValueError("controller: built without adaptation_gains (use study_controllers)")
@@ -327,12 +327,12 @@ def with_adaptation_gains(ctrl: Controller, gains) -> Controller:
     return eqx.tree_at(lambda c: c.adaptation_gains, ctrl, g)
 
 
-def with_feedforward(ctrl: Controller, on: bool) -> Controller:
+def with_feedforward(ctrl: AbstractController, on: bool) -> AbstractController:
     """Ẋ_d in v (True, under which eq. 4 holds) or eq. (3) as printed (False).  Static."""
     return dataclasses.replace(ctrl, feedforward=bool(on))
 
 
-def with_gains(ctrl: Controller, *, rho=None, eps=None, lam_scale=None, ks_scale=None) -> Controller:
+def with_gains(ctrl: AbstractController, *, rho=None, eps=None, lam_scale=None, ks_scale=None) -> AbstractController:
     """ρ, ε (absolute) and Λ, K_s (scaled by a factor) of a controller; all leaves."""
     if rho is not None:
         ctrl = eqx.tree_at(lambda c: c.rho, ctrl, jnp.asarray(float(rho), ctrl.rho.dtype))

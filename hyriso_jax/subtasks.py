@@ -12,6 +12,8 @@ The joint-limit potential is treated the same way at its poles q = q_min, q_max.
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -27,14 +29,19 @@ def _soft_positive(u, delta):
     return 0.5 * (u + jnp.sqrt(u * u + 4.0 * delta * delta))
 
 
-class Subtask(eqx.Module):
-    """Base class: a weighted potential f(robot, q) whose negative gradient is the null-space ψ."""
+class AbstractSubtask(eqx.Module):
+    """A potential f(robot, q) whose negative gradient is the null-space velocity ψ (eq. 13).
 
+    Write your own by subclassing it and implementing :meth:`potential` (traceable, twice
+    differentiable in q: the closed loop differentiates ψ along q̇); the built-in ones are final.
+    """
+
+    @abc.abstractmethod
     def potential(self, robot: Robot, q: Float[Array, " n"]) -> Float[Array, ""]:
-        raise NotImplementedError
+        """f(q), a scalar."""
 
 
-class ObstacleAvoidance(Subtask):
+class ObstacleAvoidance(AbstractSubtask):
     """Σ_k Σ_j (min{0, (d²_jk − R²)/(d²_jk − r²)})² over robot points j and obstacles k.
 
     Attributes:
@@ -82,7 +89,7 @@ class ObstacleAvoidance(Subtask):
         return self.weight * jnp.sum(jnp.minimum(0.0, ratio) ** 2)
 
 
-class JointLimits(Subtask):
+class JointLimits(AbstractSubtask):
     """Π_j 1/((q_max,j − q_j)(q_j − q_min,j)) over the limited variables (paper Sec. IV-B).
 
     Variables with an infinite limit on either side take no part (their factor is 1).
@@ -115,7 +122,7 @@ class JointLimits(Subtask):
         return self.weight * jnp.prod(factor)
 
 
-class JointCentring(Subtask):
+class JointCentring(AbstractSubtask):
     """½ w ‖q − q_c‖²: a joint-centring potential, ψ = −w (q − q_c) through eq. (13).
 
     Not in the paper: a simple null-space term that holds the internal (self-)motion which
@@ -143,12 +150,12 @@ class JointCentring(Subtask):
         return 0.5 * self.weight * jnp.sum((q - self.center) ** 2)
 
 
-def subtask_potential(subtasks: tuple[Subtask, ...], robot: Robot, q) -> Float[Array, ""]:
+def subtask_potential(subtasks: tuple[AbstractSubtask, ...], robot: Robot, q) -> Float[Array, ""]:
     """Σ of the subtask potentials (zero for no subtasks)."""
     return sum((st.potential(robot, q) for st in subtasks), jnp.zeros((), q.dtype))
 
 
-def null_space_velocity(subtasks: tuple[Subtask, ...], robot: Robot, q) -> Float[Array, " n"]:
+def null_space_velocity(subtasks: tuple[AbstractSubtask, ...], robot: Robot, q) -> Float[Array, " n"]:
     """ψ = −∇_q Σ f (eq. 13)."""
     if not subtasks:
         return jnp.zeros_like(q)

@@ -17,15 +17,56 @@ from typing import Any
 
 import numpy as np
 
-from .batch import batch_metrics
-from .config import SweepConfig
+import dataclasses
+import io
+from typing import Mapping
+
+import equinox as eqx
+import jax
+
+from .batch import batch_metrics, resolve_layout
+from .controllers import AbstractController
 from .metrics import status_name
 from .programs import ProgramCache
-from .runner import atomic_write_bytes, atomic_write_text, to_jsonable
+from .runner import RunConfig, atomic_write_bytes, atomic_write_text, solver_name, to_jsonable
+from .simulation import resolve_solver
+from .uncertainty import UncertaintyModel
 
-STAT_METRICS = ("rms_error", "rms_error_after_4s", "max_error_after_4s", "final_error", "effort",
+STAT_METRICS = ("rms_error", "rms_error_after_transient", "max_error_after_transient", "final_error", "effort",
                 "min_obstacle_distance", "time_inside_r", "min_singular_value_J", "n_steps", "theta_error_norm")
-MANIFEST_VERSION = 2  # 2: metrics gained t_near_singular
+# 2: metrics gained t_near_singular; 3: controllers, references, subtasks and solvers as classes
+# (the fingerprint hashes their structure, so a version-2 folder's fingerprint cannot be recomputed)
+MANIFEST_VERSION = 3
+# metric names before version 3, as chunk files of older folders hold them
+_OLD_METRIC_NAMES = {"rms_error_after_4s": "rms_error_after_transient", "max_error_after_4s": "max_error_after_transient",
+                     "final_theta_hat": "final_controller_state"}
+
+
+@dataclasses.dataclass
+class SweepConfig:
+    """A sweep: the nominal ``run``, the ``controllers`` to compare on every sampled plant, the
+    uncertainty ``model``, N = ``samples`` in chunks of B = ``chunk`` from ``seed``, the batch
+    ``layout`` ("auto", "vmap" or "sequential"), a ``name``, a ``source`` label and ``raw``, a
+    JSON-able record of how it was configured (kept in the manifest, not hashed)."""
+
+    name: str
+    run: RunConfig
+    controllers: Mapping[str, AbstractController]
+    model: UncertaintyModel
+    samples: int
+    chunk: int
+    seed: int
+    source: str = "<python>"
+    raw: dict = dataclasses.field(default_factory=dict)
+    layout: str = "auto"
+
+    def __post_init__(self):
+        for name in ("samples", "chunk"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+        if not self.controllers:
+            raise ValueError("controllers: need at least one controller")
 
 
 class SweepError(RuntimeError):
@@ -37,9 +78,6 @@ def fingerprint(cfg: SweepConfig) -> str:
     the uncertainty model as built (every numeric leaf and the static structure, so an edited
     robot file or a change made in Python counts too), the solver settings (with the solver that
     ``"auto"`` stands for under each controller), N, B and the seed."""
-    import equinox as eqx
-    import jax
-
     obj = (cfg.run.scenario, cfg.controllers, cfg.model)
     arrays, static = eqx.partition(obj, eqx.is_array)
     h = hashlib.sha256()
@@ -50,25 +88,21 @@ def fingerprint(cfg: SweepConfig) -> str:
         h.update(str((a.dtype, a.shape)).encode())
         h.update(a.tobytes())
     h.update(repr((cfg.run.solver, cfg.samples, cfg.chunk, cfg.seed, MANIFEST_VERSION)).encode())
-    if cfg.run.solver.solver == "auto":  # (only then: a named solver's sweeps keep their fingerprints)
-        h.update(repr(sorted(resolved_solvers(cfg).items())).encode())
-    if resolved_layout(cfg) == "lanes":  # (vmapped sweeps keep the fingerprints they had before lanes)
+    h.update(repr(sorted(resolved_solvers(cfg).items())).encode())
+    if resolved_layout(cfg) == "sequential":  # (the bytes of the layout's earlier name: "lanes")
         h.update(b"layout=lanes")
     return h.hexdigest()
 
 
 def resolved_layout(cfg: SweepConfig) -> str:
     """The layout the sweep's chunks run in (``"auto"`` resolved; see :mod:`hyriso_jax.batch`)."""
-    from .batch import resolve_layout
-
     return resolve_layout(cfg.layout, cfg.controllers, cfg.run.solver, cfg.chunk)
 
 
 def resolved_solvers(cfg: SweepConfig) -> dict[str, str]:
-    """The solver each controller of the sweep runs on (``"auto"`` resolved per controller)."""
-    from .simulation import solver_for
-
-    return {name: solver_for(cfg.run.solver.solver, ctrl.kind) for name, ctrl in cfg.controllers.items()}
+    """The solver each controller of the sweep runs on (the controller's default where the solver
+    config leaves it open), by name."""
+    return {name: solver_name(resolve_solver(cfg.run.solver, ctrl)) for name, ctrl in cfg.controllers.items()}
 
 
 def _chunk_path(out: Path, start: int, stop: int) -> Path:
@@ -90,7 +124,19 @@ def _flatten(out: dict) -> dict[str, np.ndarray]:
     return flat
 
 
-def _prepare(out: Path, cfg: SweepConfig) -> dict:
+def _record(manifest: dict) -> dict:
+    """What a manifest records of how its sweep was configured, with the names of before
+    version 3 (layout "lanes") under today's."""
+    rec = {k: manifest.get(k) for k in ("name", "config", "samples", "chunk", "seed", "controllers", "solvers", "layout",
+                                        "parameter_names")}
+    rename = lambda v: "sequential" if v == "lanes" else v  # noqa: E731
+    rec["layout"] = rename(rec["layout"] or "vmap")  # folders from before layouts ran in vmap
+    if isinstance(rec["config"], dict) and "layout" in rec["config"]:
+        rec["config"] = dict(rec["config"], layout=rename(rec["config"]["layout"]))
+    return json.loads(json.dumps(rec))
+
+
+def _prepare(out: Path, cfg: SweepConfig, upgrade: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "chunks").mkdir(exist_ok=True)
     fp = fingerprint(cfg)
@@ -100,37 +146,44 @@ def _prepare(out: Path, cfg: SweepConfig) -> dict:
         "samples": cfg.samples, "chunk": cfg.chunk, "seed": cfg.seed, "controllers": list(cfg.controllers),
         "solvers": resolved_solvers(cfg), "layout": resolved_layout(cfg), "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
     }
-    if man_path.exists():
-        old = json.loads(man_path.read_text())
-        if old.get("fingerprint") != fp:
-            hint = ""
-            if "layout" not in old and manifest["layout"] == "lanes":
-                hint = (" (it was begun before batch layouts existed, i.e. in vmap: if nothing else changed, "
-                        "--layout vmap resumes it)")
-            raise SweepError(
-                f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
-                "or the solver that solver = \"auto\" or the layout that layout = \"auto\" stands for)"
-                f"{hint}; use another --out folder or delete this one"
-            )
-    else:
+    if not man_path.exists():
         atomic_write_text(man_path, json.dumps(manifest, indent=2))
-    return manifest
+        return manifest
+    old = json.loads(man_path.read_text())
+    if old.get("fingerprint") == fp:
+        return manifest
+    legacy = old.get("version", 1) < MANIFEST_VERSION
+    if legacy and _record(old) == _record(manifest):
+        if upgrade:
+            atomic_write_text(man_path, json.dumps(dict(manifest, upgraded_from=old), indent=2))
+            return manifest
+        raise SweepError(
+            f"{out}: was begun by an earlier version of hyriso_jax (manifest version {old.get('version')}), whose "
+            "fingerprint this version cannot recompute. Its record (config, samples, chunk, seed, controllers, solvers, "
+            "layout) matches this sweep: if neither the code nor a robot file it names changed since, resume it with "
+            "`hyriso sweep ... --upgrade` (run_sweep(..., upgrade=True)), which re-stamps the manifest; otherwise use "
+            "another --out folder")
+    raise SweepError(
+        f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
+        "or the solver or layout that \"auto\" stands for); use another --out folder or delete this one")
 
 
 def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chunks: int | None = None,
-              report: bool = True, programs: ProgramCache | str | Path | None = None) -> dict:
+              report: bool = True, programs: ProgramCache | str | Path | None = None, upgrade: bool = False) -> dict:
     """Run (or resume) a sweep into ``out``; returns the summary (also written to disk).
 
     ``max_chunks`` stops after that many newly computed chunks (for tests of resumption);
     ``report=False`` skips ``report.md`` and its figures (summary.json is always written);
     ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache` or its folder) keeps the traced
     chunk program on disk, so that the next sweep of the same structure skips tracing
-    (``hyriso sweep`` uses ``HYRISO_CACHE_DIR/programs``).
+    (``hyriso sweep`` uses ``HYRISO_CACHE_DIR/programs``).  ``upgrade`` resumes a folder begun
+    by an earlier version whose manifest records the same configuration (see the error it
+    raises otherwise).
     """
     out = Path(out)
     if programs is not None and not isinstance(programs, ProgramCache):
         programs = ProgramCache(programs)
-    _prepare(out, cfg)
+    _prepare(out, cfg, upgrade)
     plan = chunk_plan(cfg.samples, cfg.chunk)
     todo = [(s, e) for s, e in plan if not _chunk_path(out, s, e).exists()]
     done0 = cfg.samples - sum(e - s for s, e in todo)
@@ -151,8 +204,6 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
             res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver,
                                 programs=programs, layout=cfg.layout)
             flat = {k: v[: e - s] for k, v in _flatten(res).items()}
-            import io
-
             buf = io.BytesIO()
             np.savez(buf, **flat)
             atomic_write_bytes(_chunk_path(out, s, e), buf.getvalue())
@@ -171,8 +222,6 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
         return {"complete": False, "chunks_done": len(plan) - sum(not _chunk_path(out, s, e).exists() for s, e in plan)}
     summary = aggregate(out, cfg)
     summary["wall_s"] = timing["wall_s"]
-    import jax
-
     summary["devices"] = len(jax.devices())  # of the session that completed the sweep (wall_s depends on it)
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
     if report:
@@ -184,10 +233,17 @@ def load_results(out: str | Path) -> dict[str, np.ndarray]:
     """All finished chunks of a sweep folder, concatenated in sample order."""
     out = Path(out)
     files = sorted((out / "chunks").glob("chunk_*.npz"))
-    parts = [dict(np.load(f)) for f in files]
+    parts = [{_new_name(k): v for k, v in np.load(f).items()} for f in files]
     if not parts:
         return {}
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _new_name(key: str) -> str:
+    """A chunk file's result key under today's metric names (older folders used other names)."""
+    head, _, metric = key.rpartition("/")
+    metric = _OLD_METRIC_NAMES.get(metric, metric)
+    return f"{head}/{metric}" if head else metric
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -215,7 +271,7 @@ def aggregate(out: str | Path, cfg: SweepConfig) -> dict[str, Any]:
             "failure_rate": float((~ok[c]).mean()),
             "failures": [{"index": int(i), "reason": status_name(s)} for i, s in zip(idx[~ok[c]], status[~ok[c]])],
             "collision_rate": float(r[f"{c}/collided"][ok[c]].mean()) if ok[c].any() else float("nan"),
-            "bound_violation_rate": float((~r[f"{c}/bound_holds"]).mean()),
+            "bound_violation_rate": float((~r[f"{c}/bound_holds"]).mean()) if f"{c}/bound_holds" in r else float("nan"),
             "metrics": {m: _stats(_finite(r[f"{c}/{m}"][ok[c]])) for m in STAT_METRICS
                         if f"{c}/{m}" in r and np.isfinite(r[f"{c}/{m}"][ok[c]].astype(float)).any()},
         }
@@ -223,7 +279,7 @@ def aggregate(out: str | Path, cfg: SweepConfig) -> dict[str, Any]:
     summary["n_failed"] = int(n_failed_any.sum())
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            for m in ("rms_error", "rms_error_after_4s"):
+            for m in ("rms_error", "rms_error_after_transient"):
                 # the samples both controllers solved and where the metric is defined for both
                 both = ok[a] & ok[b] & np.isfinite(r[f"{a}/{m}"]) & np.isfinite(r[f"{b}/{m}"])
                 xa, xb = r[f"{a}/{m}"][both], r[f"{b}/{m}"][both]

@@ -26,6 +26,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import functools
+import hashlib
 import io
 import json
 import math
@@ -42,22 +43,26 @@ import optax
 from jaxtyping import Array, Float
 
 from .batch import check_seed, pad_indices, sharded_vmap
-from .simulation import (Scenario, SolverConfig, _events, _jump_times, _solver, _state0, _status, _step_size_controller,
-                         loop_terms)
+from .runner import RunConfig, atomic_write_bytes, atomic_write_text, to_jsonable
+from .simulation import AbstractRunningCost, LoopTerms, Scenario, SolverConfig, resolve_solver, solution_status, solve
+from .solvers import Tsit5
 from .subtasks import JointLimits, ObstacleAvoidance
+from .sweep import SweepConfig, load_results, run_sweep
 from .uncertainty import UncertaintyModel, sample_key
+from .plotting import save_ecdf
 from .xla_flags import filter_jit
 
-# gain name -> (allowed shapes, which controller kinds have it)
+# gain name -> allowed shapes; a controller gain is tunable where the controller has that field
 TUNABLE = {
-    "lam": (("scalar", "diagonal"), None),
-    "ks": (("scalar", "diagonal"), None),
-    "gamma": (("scalar", "diagonal"), ("adaptive",)),
-    "rho": (("scalar",), ("robust",)),
-    "eps": (("scalar",), ("robust",)),
-    "obstacle_weight": (("scalar",), None),
-    "limit_weight": (("scalar",), None),
+    "lam": ("scalar", "diagonal"),
+    "ks": ("scalar", "diagonal"),
+    "gamma": ("scalar", "diagonal"),
+    "rho": ("scalar",),
+    "eps": ("scalar",),
+    "obstacle_weight": ("scalar",),
+    "limit_weight": ("scalar",),
 }
+_SUBTASK_GAINS = {"obstacle_weight": ObstacleAvoidance, "limit_weight": JointLimits}
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
 LOSS_TERMS = ("error", "effort", "collision", "failed")
 GRAD_NORM_WARNING = 1e6  # a larger gradient norm (w.r.t. the unconstrained gains) is reported as suspect
@@ -80,7 +85,7 @@ class GainSpec:
     def __post_init__(self):
         if self.name not in TUNABLE:
             raise TuneError(f"gains: unknown gain {self.name!r}; allowed: {list(TUNABLE)}")
-        shapes = TUNABLE[self.name][0]
+        shapes = TUNABLE[self.name]
         if self.shape not in shapes:
             raise TuneError(f"gains.{self.name}.shape: unknown {self.shape!r}; allowed: {list(shapes)}")
         if not (math.isfinite(self.low) and self.low >= 0):
@@ -152,10 +157,8 @@ def check_specs(specs: tuple[GainSpec, ...], sc: Scenario) -> None:
     if len(set(names)) != len(names):
         raise TuneError(f"gains: a gain is listed twice: {names}")
     for g in specs:
-        kinds = TUNABLE[g.name][1]
-        if kinds is not None and sc.controller.kind not in kinds:
-            raise TuneError(f"gains.{g.name}: the {sc.controller.kind!r} controller has no {g.name}; "
-                            f"it belongs to {list(kinds)} controllers")
+        if g.name not in _SUBTASK_GAINS and not hasattr(sc.controller, g.name):
+            raise TuneError(f"gains.{g.name}: the {type(sc.controller).__name__} has no {g.name}")
         if g.name.endswith("_weight"):
             cls = ObstacleAvoidance if g.name == "obstacle_weight" else JointLimits
             if _subtask_index(sc, cls) is None:
@@ -216,48 +219,47 @@ def make_objective(transient=0.0, w_error=1.0, w_effort=0.0, w_collision=0.0, ma
     return Objective(**{k: jnp.asarray(float(v)) for k, v in vals.items()})
 
 
-def _cost_rates(t, y, args):
-    """The closed loop of ``vector_field`` plus the running costs as quadrature states."""
-    sc, obj = args
-    core = {k: v for k, v in y.items() if k != "cost"}
-    lt = loop_terms(t, core, sc)
-    dy = {"q": core["qd"], "qd": lt.qdd}
-    if "theta_hat" in core:
-        dy["theta_hat"] = lt.theta_hat_dot
-    e2 = jnp.sum(lt.e * lt.e)
-    rates = {"error": jnp.where(t >= obj.transient, e2, jnp.zeros_like(e2)), "effort": jnp.sum(lt.p * lt.p)}
-    if sc.obstacles is not None:
-        gap = jnp.maximum(sc.obstacles.r[None, :] + obj.margin - sc.obstacles.distances(sc.plant, core["q"]), 0.0)
-        rates["collision"] = jnp.sum(gap * gap)
-    else:
-        rates["collision"] = jnp.zeros_like(e2)
-    dy["cost"] = rates
-    return dy
+class TrackingCost(AbstractRunningCost):
+    """The objective's running costs as quadrature states: ∫‖e‖² dt from ``transient`` on,
+    ∫‖p‖² dt, and the clearance penalty ∫ Σ max(0, r + margin − d)² dt (zero without obstacles)."""
+
+    transient: Float[Array, ""]
+    margin: Float[Array, ""]
+
+    def initial(self, sc):
+        zero = jnp.zeros((), sc.q0.dtype)
+        return {"error": zero, "effort": zero, "collision": zero}
+
+    def rates(self, t, y, terms: LoopTerms, sc):
+        e2 = jnp.sum(terms.e * terms.e)
+        rates = {"error": jnp.where(t >= self.transient, e2, jnp.zeros_like(e2)), "effort": jnp.sum(terms.p * terms.p)}
+        if sc.obstacles is not None:
+            gap = jnp.maximum(sc.obstacles.r[None, :] + self.margin - sc.obstacles.distances(sc.plant, y["q"]), 0.0)
+            rates["collision"] = jnp.sum(gap * gap)
+        else:
+            rates["collision"] = jnp.zeros_like(e2)
+        return rates
 
 
-_cost_rates_jit = eqx.filter_jit(_cost_rates)  # traced once, reused by diffrax and the adjoint
+def reverse_mode_solver(config: SolverConfig, sc: Scenario):
+    """The solver of a differentiated solve: the loop's own, but diffrax's Tsit5 for the library's
+    (the backward pass through the library Tsit5's stage loop, a ``cond`` inside a scan, is slower,
+    while its forward advantage is in wide vmapped batches)."""
+    solver = resolve_solver(config, sc.controller)
+    return diffrax.Tsit5() if type(solver) is Tsit5 else solver
 
 
 def solve_costs(sc: Scenario, obj: Objective, config: SolverConfig) -> dict[str, Array]:
     """The objective's terms of one run and their weighted ``total``.
 
-    The running costs ∫‖e‖² (from ``obj.transient``), ∫‖p‖² and the clearance penalty are
-    integrated as extra ODE states (to the solver's tolerance, with the transient as a step
-    boundary), so no trajectory is saved and the adjoint carries only the state.  A run stopped
-    by a terminal event counts up to its end and adds ``w_failure``."""
-    y0 = dict(_state0(sc))
-    zero = jnp.zeros((), sc.q0.dtype)
-    y0["cost"] = {"error": zero, "effort": zero, "collision": zero}
-    t0 = jnp.zeros((), sc.q0.dtype)
-    solver = _solver(config, sc.controller.kind, reverse_mode=True)
-    stepsize = _step_size_controller(config, solver, _jump_times(sc, extra=(obj.transient,)))
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_cost_rates_jit), solver, t0, sc.t1, config.dt0, y0, args=(sc, obj),
-        saveat=diffrax.SaveAt(t1=True), stepsize_controller=stepsize, max_steps=config.max_steps, throw=False,
-        event=_events(config), adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints),
-    )
+    The running costs (:class:`TrackingCost`) are integrated with the closed loop as extra ODE
+    states (to the solver's tolerance, with the transient as a step boundary), so no trajectory
+    is saved and the adjoint carries only the state.  A run stopped by a terminal event counts up
+    to its end and adds ``w_failure``."""
+    sol = solve(sc, config, cost=TrackingCost(obj.transient, obj.margin), solver=reverse_mode_solver(config, sc),
+                saveat=diffrax.SaveAt(t1=True), extra_jumps=(obj.transient,))
     cost = jax.tree.map(lambda x: x[-1], sol.ys["cost"])
-    status = _status(sol)
+    status = solution_status(sol)
     failed = (status != 0).astype(sc.q0.dtype)
     # a failed solve's partial integrals may be non-finite: its loss is then w_failure alone
     cost = {k: jnp.where(jnp.isfinite(v), v, 0.0) for k, v in cost.items()}
@@ -416,8 +418,6 @@ class TuneConfig:
 
 
 def _fingerprint(cfg: TuneConfig) -> str:
-    import hashlib
-
     arrays, static = eqx.partition(cfg.problem, eqx.is_array)
     h = hashlib.sha256(repr(static).encode())
     for leaf in jax.tree.leaves(arrays):
@@ -441,35 +441,34 @@ def _row(step, loss, mean, gnorm, z, specs) -> dict[str, Any]:
 
 
 def _save_checkpoint(path: Path, state: dict, meta: dict) -> None:
-    from .runner import atomic_write_bytes
-
-    leaves = jax.tree.leaves(state)
+    """One file, written atomically: the optimiser state's leaves (``eqx.tree_serialise_leaves``)
+    and the history as JSON."""
+    leaves = io.BytesIO()
+    eqx.tree_serialise_leaves(leaves, state)
     buf = io.BytesIO()
-    np.savez(buf, meta=np.asarray(json.dumps(meta)), **{f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)})
+    np.savez(buf, meta=np.asarray(json.dumps(meta)), state=np.frombuffer(leaves.getvalue(), np.uint8))
     atomic_write_bytes(path, buf.getvalue())
 
 
 def _load_checkpoint(path: Path, template: dict) -> tuple[dict, dict]:
     with np.load(path) as f:
+        if "state" not in f:
+            raise TuneError(f"{path}: a checkpoint of an earlier version of hyriso_jax; use another --out folder")
         meta = json.loads(str(f["meta"]))
-        leaves = [f[f"leaf_{i}"] for i in range(len(jax.tree.leaves(template)))]
-    treedef = jax.tree.structure(template)
-    old = jax.tree.leaves(template)
-    state = jax.tree.unflatten(treedef, [jnp.asarray(x, dtype=o.dtype) for x, o in zip(leaves, old)])
-    return state, meta
+        raw = f["state"].tobytes()
+    return eqx.tree_deserialise_leaves(io.BytesIO(raw), template), meta
 
 
 def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progress: bool = True,
-         stop_after: int | None = None, evaluate: bool = True) -> dict[str, Any]:
+               stop_after: int | None = None, evaluate: bool = True, write_gains=None) -> dict[str, Any]:
     """Run (or resume) a tuning job into ``out``; returns the summary (also in ``summary.json``).
 
     Writes ``history.csv``, ``checkpoint.npz`` (every ``checkpoint_every`` steps), at the end
-    ``best_gains.toml`` / ``initial_gains.toml`` (run configs with a ``[sweep]`` table, accepted
-    by ``hyriso run`` and ``hyriso sweep``), the held-out evaluation, ``loss.png`` and
-    ``report.md``.  ``stop_after`` ends the call after that many new steps *without* writing a
-    checkpoint, as a kill would (for tests of resumption).
+    the held-out evaluation, ``loss.png`` and ``report.md``; with ``write_gains(cfg, scenario,
+    name, summary) -> str`` (the CLI passes :func:`hyriso_jax.config.gains_toml`) also
+    ``best_gains.toml`` / ``initial_gains.toml``.  ``stop_after`` ends the call after that many
+    new steps *without* writing a checkpoint, as a kill would (for tests of resumption).
     """
-    from .runner import atomic_write_text, to_jsonable
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -545,8 +544,9 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     # the nominal plant's loss terms under the tuned gains (what `hyriso run best_gains.toml` gives)
     summary["nominal_terms"] = _nominal_terms(problem, best_z)
     best_sc = apply_gains(problem.nominal, best_z, specs)
-    atomic_write_text(out / "best_gains.toml", gains_toml(cfg, best_sc, f"{cfg.name}_tuned", summary))
-    atomic_write_text(out / "initial_gains.toml", gains_toml(cfg, problem.nominal, f"{cfg.name}_initial", summary))
+    if write_gains is not None:
+        atomic_write_text(out / "best_gains.toml", write_gains(cfg, best_sc, f"{cfg.name}_tuned", summary))
+        atomic_write_text(out / "initial_gains.toml", write_gains(cfg, problem.nominal, f"{cfg.name}_initial", summary))
     if evaluate:
         summary["evaluation"] = _evaluate(cfg, out, z0, best_z, progress)
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
@@ -569,8 +569,6 @@ def _nominal_terms(problem, z) -> dict[str, float]:
 
 
 def _write_history(path: Path, rows: list[dict]) -> None:
-    from .runner import atomic_write_text
-
     if not rows:
         atomic_write_text(path, "")
         return
@@ -588,76 +586,16 @@ def read_history(path: str | Path) -> list[dict[str, float]]:
         return [{k: (int(v) if k == "step" else float(v)) for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)) + "]"
-    v = float(v)
-    return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
-
-
-def controller_table(sc: Scenario) -> dict[str, Any]:
-    """The ``[controller]`` table of a scenario's controller (every gain written out)."""
-    c = sc.controller
-    lam = np.asarray(c.lam)
-    gamma = np.asarray(c.gamma)
-    tbl: dict[str, Any] = {"kind": c.kind}
-    if np.any(lam != np.diag(np.diagonal(lam))) or np.any(gamma != np.diag(np.diagonal(gamma))):
-        raise TuneError("controller: a non-diagonal Λ or Γ cannot be written to TOML")
-    tbl["lam"] = np.diagonal(lam).tolist()
-    tbl["ks"] = np.asarray(c.ks).tolist()
-    tbl["gamma"] = np.diagonal(gamma).tolist()
-    tbl["rho"] = float(c.rho)
-    tbl["eps"] = float(c.eps)
-    tbl["theta0"] = np.asarray(c.theta0).tolist()
-    tbl["feedforward"] = bool(c.feedforward)
-    tbl["pinv_threshold"] = float(c.pinv_threshold)
-    tbl["pinv_max_damping"] = float(c.pinv_max_damping)
-    if c.adaptation_gains is not None:
-        tbl["adaptation_gains"] = np.asarray(c.adaptation_gains).tolist()
-    return tbl
-
-
-def gains_toml(cfg: TuneConfig, sc: Scenario, name: str, summary: Mapping[str, Any]) -> str:
-    """A run config on ``cfg``'s run file with ``sc``'s gains, plus a ``[sweep]`` table (the
-    tuner's uncertainty model on the held-out seed): ``hyriso run FILE`` runs the nominal plant,
-    ``hyriso sweep FILE --out DIR`` sweeps the held-out samples."""
-    run_path = Path(cfg.run_path).resolve()
-    lines = [f"# Written by `hyriso tune` ({cfg.name}): the run {run_path.name} with the gains below.",
-             f"# best step {summary['best_step']}, training loss {summary['best_loss']:.6g} "
-             f"(initial {summary['initial_loss']:.6g}).",
-             f"base = {_toml_value(str(run_path))}", f"name = {_toml_value(name)}"]
-    if cfg.horizon is not None:
-        lines.append(f"horizon = {_toml_value(cfg.horizon)}")
-    lines += ["", "[controller]"] + [f"{k} = {_toml_value(v)}" for k, v in controller_table(sc).items()]
-    for cls, sec in ((ObstacleAvoidance, "obstacles"), (JointLimits, "joint_limits")):
-        k = _subtask_index(sc, cls)
-        if k is not None:
-            lines += ["", f"[{sec}]", f"weight = {_toml_value(float(sc.subtasks[k].weight))}"]
-    sol = cfg.problem.solver
-    lines += ["", "[solver]", f"max_steps = {sol.max_steps}"] + ([f"checkpoints = {sol.checkpoints}"] if sol.checkpoints else [])
-    lines += ["", "[sweep]", f"samples = {cfg.eval_samples}", f"chunk = {min(cfg.eval_samples, 64)}",
-              f"seed = {cfg.eval_seed}", "", "[sweep.uncertainty]"]
-    for k, v in cfg.uncertainty_raw.items():
-        if isinstance(v, dict) and k == "params":
-            for pn, spec in v.items():
-                lines.append(f"params.{pn} = {_toml_value(spec)}")
-        else:
-            lines.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
+def held_out_sweep(cfg: TuneConfig, sc: Scenario, name: str) -> SweepConfig:
+    """The sweep of ``sc``'s controller over the tuner's held-out samples (``eval_seed``)."""
+    run = RunConfig(name, sc, cfg.problem.solver, cfg.source)
+    return SweepConfig(name, run, {"controller": sc.controller}, cfg.problem.model, cfg.eval_samples,
+                       min(cfg.eval_samples, 64), cfg.eval_seed, cfg.source, {"tuning": cfg.name, "gains": name})
 
 
 def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[str, Any]:
     """Initial vs tuned gains on held-out samples (``eval_seed``): the objective's terms and the
-    sweep statistics of both (two sweeps of the written gain files), paired by sample."""
-    from .config import load_sweep
-    from .sweep import load_results, run_sweep
-
+    sweep statistics of both, paired by sample."""
     held = dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
     res: dict[str, Any] = {"eval_seed": cfg.eval_seed, "eval_samples": cfg.eval_samples}
     per = {}
@@ -668,14 +606,14 @@ def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[st
         per[label] = np.asarray(per_s["total"])
     res["fraction_tuned_better"] = float(np.mean(per["tuned"] < per["initial"]))
     sweeps = {}
-    for label in ("initial", "tuned"):
-        scfg = load_sweep(out / ("best_gains.toml" if label == "tuned" else "initial_gains.toml"))
+    for label, z in (("initial", z0), ("tuned", best_z)):
+        scfg = held_out_sweep(cfg, apply_gains(cfg.problem.nominal, z, cfg.problem.specs), f"{cfg.name}_{label}")
         summ = run_sweep(scfg, out / "evaluation" / label, progress=progress)
         ctrl = next(iter(summ["controllers"].values()))
         sweeps[label] = load_results(out / "evaluation" / label)
         res[f"{label}_sweep"] = {"failure_rate": ctrl["failure_rate"], "collision_rate": ctrl["collision_rate"],
                                  "rms_error": ctrl["metrics"].get("rms_error"),
-                                 "rms_error_after_4s": ctrl["metrics"].get("rms_error_after_4s"),
+                                 "rms_error_after_transient": ctrl["metrics"].get("rms_error_after_transient"),
                                  "effort": ctrl["metrics"].get("effort")}
     a = next(k for k in sweeps["tuned"] if k.endswith("/rms_error"))
     b = next(k for k in sweeps["initial"] if k.endswith("/rms_error"))
@@ -689,9 +627,6 @@ def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[st
 
 def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]) -> None:
     from matplotlib.figure import Figure
-
-    from .plotting import save_ecdf
-    from .runner import atomic_write_text
 
     fig = Figure(figsize=(6, 3.4))
     ax = fig.add_subplot()
@@ -733,6 +668,7 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
                   f"{p['median_difference_tuned_minus_initial']:.4g} m) and the lower objective on "
                   f"{100 * ev['fraction_tuned_better']:.0f} % of all {ev['eval_samples']}.", "",
                   "![before/after](before_after_ecdf.png)", "",
-                  "The evaluation sweeps are in `evaluation/initial` and `evaluation/tuned` "
-                  "(`hyriso sweep best_gains.toml --out DIR` repeats the tuned one)."]
+                  "The evaluation sweeps are in `evaluation/initial` and `evaluation/tuned`"
+                  + (" (`hyriso sweep best_gains.toml --out DIR` repeats the tuned one)." if (out / "best_gains.toml").exists()
+                     else ".")]
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
