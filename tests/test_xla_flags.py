@@ -131,19 +131,28 @@ def test_entry_points_compile_with_the_options(monkeypatch):
     assert np_out.tolist() == [2.0, 2.0, 2.0]
 
 
-def test_options_only_at_the_top_level():
+def test_options_only_at_the_top_level(monkeypatch):
     """JAX refuses compile options on a nested jit: inside the user's jit (or vmap, grad) an
-    entry point is a plain filter_jit, and the results agree."""
-    assert xla_flags._top_level()
+    entry point is a plain filter_jit, and the results agree.  Inputs that are tracers say so;
+    inside a jit that closes over the inputs, JAX's own refusal does (the call is retried plain).
+    An option XLA does not know, set for the top level only, shows which program each call got."""
     seen = []
-    jax.jit(lambda x: seen.append(xla_flags._top_level()) or x)(1.0)
-    assert seen == [False]
+    jax.jit(lambda x: seen.append(xla_flags._traced((x,), {})) or x)(1.0)
+    assert seen == [True]
+    assert not xla_flags._traced((jnp.ones(2), 3), {"k": np.ones(2)})
     f = xla_flags.filter_jit(lambda x: jnp.sin(x) * 2)
     x = jnp.linspace(0.0, 1.0, 5)
     top = f(x)
     nested = jax.jit(lambda y: f(y) + 0.0)(x)
+    closed_over = jax.jit(lambda: f(x))()  # no tracer among the inputs
     vmapped = jax.vmap(f)(x)
     grad = jax.grad(lambda y: f(y).sum())(x)
-    np.testing.assert_allclose(np.asarray(nested), np.asarray(top), rtol=1e-15)
-    np.testing.assert_allclose(np.asarray(vmapped), np.asarray(top), rtol=1e-15)
+    for out in (nested, closed_over, vmapped):
+        np.testing.assert_allclose(np.asarray(out), np.asarray(top), rtol=1e-15)
     np.testing.assert_allclose(np.asarray(grad), 2 * np.cos(np.asarray(x)), rtol=1e-14)
+    monkeypatch.setattr(xla_flags, "compiler_options", lambda: {"xla_cpu_no_such_option": True})
+    g = xla_flags.filter_jit(lambda x: jnp.cos(x) * 3)
+    np.testing.assert_allclose(np.asarray(jax.jit(lambda y: g(y))(x)), 3 * np.cos(np.asarray(x)), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(jax.jit(lambda: g(x))()), 3 * np.cos(np.asarray(x)), rtol=1e-15)
+    with pytest.raises(Exception, match="xla_cpu_no_such_option"):
+        g(x)  # the top level does get the options
