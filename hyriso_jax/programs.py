@@ -1,11 +1,11 @@
 """Traced programs kept on disk (``jax.export``), so that a new process skips tracing.
 
 JAX's persistent compilation cache keeps compiled executables, but a new process still traces
-and lowers the Python code to find its entry: for a sweep chunk of the paper's closed loop that
-was 4–6 s of the 8 s before the first chunk computed (adaptive circle, B = 16, 2026-12-18).
-A :class:`ProgramCache` keeps the lowered program itself (``jax.export``: its StableHLO and the
-pytree structures of its inputs and outputs), so the next process reads it in milliseconds and
-goes straight to compiling, which the persistent compilation cache then answers.
+and lowers the Python code to find its entry, which for the paper's closed loop is most of a
+sweep's start.  A :class:`ProgramCache` keeps the lowered program itself (``jax.export``: its
+StableHLO and the pytree structures of its inputs and outputs), so the next process reads it
+instead of tracing and goes straight to compiling, which the persistent compilation cache then
+answers.
 
 A program is stored under a key of what its trace depends on:
 
@@ -17,7 +17,8 @@ A program is stored under a key of what its trace depends on:
 - the environment: the versions of Python, NumPy, jax, jaxlib, diffrax, equinox, lineax and
   optimistix; a hash of this package's source as imported; every ``jax.config`` value
   (``jax_enable_x64``, the PRNG implementation, the matmul precision, …); the equinox error
-  mode; the backend and device count.
+  mode (as the program equinox traces for one check, found through its public API); the
+  backend and device count.
 
 Changing numbers (parameters, gains, the seed) therefore reuses a program, and changing code,
 settings or structure makes a new one.  Calls the key cannot describe are not cached and run
@@ -26,9 +27,10 @@ whose source cannot be found (defined in ``python -c``), and inputs whose ``repr
 faithful (it names a memory address, as functions' do, or abbreviates an array, as a static
 array field's does).  A program that cannot be exported runs traced with a warning: equinox's
 run-time checks are host callbacks unless ``EQX_ON_ERROR=nan`` is in the environment when
-equinox is imported (the CLI sets the same mode itself).  An unreadable entry is traced again
-and replaced; an entry that cannot be written only costs a warning.  Entries are written
-atomically, a few hundred kB each, and never removed: delete the folder to reclaim the space.
+equinox is imported (the CLI sets it before it imports equinox, unless you chose a mode).  An
+unreadable entry is traced again and replaced; an entry that cannot be written only costs a
+warning.  Entries are written atomically, a few hundred kB each, and never removed: delete the
+folder to reclaim the space.
 """
 
 from __future__ import annotations
@@ -37,7 +39,6 @@ import dataclasses
 import functools
 import hashlib
 import inspect
-import os
 import platform
 import re
 import warnings
@@ -103,10 +104,21 @@ def _source_of(obj) -> str | None:
         return None
 
 
-def _error_mode() -> str:
-    import equinox._errors as eqx_errors  # read at trace time (equinox takes the env var at import)
+def _error_check_program() -> str:
+    """The program equinox traces for one run-time check (``eqx.error_if``) in this process, as
+    text (memory addresses masked): how ``EQX_ON_ERROR``, which equinox reads when it is imported,
+    shapes every traced program.  ``raise`` and ``breakpoint`` trace host callbacks, ``nan`` a
+    branch to NaN, ``off`` nothing.  Found by tracing, through equinox's public API only, at each use."""
+    text = str(jax.make_jaxpr(lambda x: eqx.error_if(x, x > 0, "probe"))(1.0))
+    return re.sub(r"0x[0-9a-fA-F]+", "0x", text)
 
-    return str(getattr(eqx_errors, "EQX_ON_ERROR", os.environ.get("EQX_ON_ERROR", "raise")))
+
+def _error_mode() -> str:
+    """A short digest of :func:`_error_check_program` for the key, prefixed with ``callback``
+    when the checks are host callbacks (then a program holding one cannot be exported)."""
+    text = _error_check_program()
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return f"callback:{digest}" if "callback" in text else digest
 
 
 def _unwrapped(fn):
@@ -226,8 +238,8 @@ def _warn(message: str) -> None:
 
 
 def _unexportable(fn, exc, flat) -> Callable:
-    hint = (" (equinox's run-time checks are host callbacks unless EQX_ON_ERROR=nan is set before equinox is "
-            "imported)") if "callback" in str(exc) else ""
+    hint = (" (equinox's run-time checks are host callbacks here: set EQX_ON_ERROR=nan before equinox is "
+            "imported)") if "callback" in str(exc) and _error_mode().startswith("callback") else ""
     _warn(f"cannot export {_name(fn)} ({type(exc).__name__}: {exc}){hint}; it runs traced, without the cache")
     return flat
 
