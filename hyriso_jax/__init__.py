@@ -1,62 +1,57 @@
-"""hyriso_jax: simulation and passivity-based task-space control of hybrid rigid-soft robots."""
+"""hyriso_jax: simulation and passivity-based task-space control of hybrid rigid-soft robots.
 
-from .robot import (
-    BUILTIN_ROBOTS,
-    LinkSpec,
-    Robot,
-    RobotError,
-    RobotStructure,
-    builtin_robot,
-    describe,
-    make_robot,
-    paper_robot,
-    rrrrss_robot,
-    rsrrss_robot,
-    stack_robots,
-)
-from .kinematics import (
-    BodyKinematics,
-    ChainKinematics,
-    body_kinematics,
-    chain_kinematics,
-    body_points,
-    chord_factor,
-    link_frames,
-    link_orientation,
-    link_point,
-    link_points,
-    tip_jacobian,
-    tip_position,
-)
-from .dynamics import (
-    actuator_gains,
-    actuator_matrix,
-    coriolis_matrix,
-    damping_matrix,
-    dynamics_terms,
-    forward_dynamics,
-    gravity_vector,
-    inverse_dynamics,
-    kinetic_energy,
-    mass_matrix,
-    parameter_forces,
-    potential_energy,
-    stiffness_matrix,
-)
-from .parameters import regressor, theta, theta_names
-from .references import Circle, Reference, SetPoint, Waypoints, paper_circle, paper_lines
-from .subtasks import JointLimits, ObstacleAvoidance, Subtask
-from .disturbances import ForceFunction, StepForce, TipForce
-from .controllers import KINDS, Controller, make_controller, paper_controller
-from .simulation import SOLVERS, STATUS, Scenario, SolverConfig, Trajectory, simulate, solver_for
-from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
-from .metrics import run_metrics
-from .uncertainty import UncertaintyModel, make_uncertainty, sample_key
-from .batch import batch_metrics
-from .programs import ProgramCache
-from .sweep import run_sweep
-from .tune import GainSpec, Objective, OptimizerConfig, loss_and_grad, make_objective, make_problem, run_tuning
-from .config import ConfigError, load_robot, load_run, load_sweep, load_tune
-from .xla_flags import enable_cpu_loop_kernels
+The names below are imported from their submodules on first use (PEP 562), so that importing the
+package, or a light submodule such as :mod:`hyriso_jax.cli`, imports neither jax nor equinox
+until a name that needs them is used.  ``from hyriso_jax import simulate`` and
+``hyriso_jax.simulate`` work as for an eager import.
+"""
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
+
+# The public names, per submodule (edit a submodule's list when its exports change).
+_EXPORTS: dict[str, list[str]] = {
+    "robot": ["BUILTIN_ROBOTS", "LinkSpec", "Robot", "RobotError", "RobotStructure", "builtin_robot", "describe",
+              "make_robot", "paper_robot", "rrrrss_robot", "rsrrss_robot", "stack_robots"],
+    "kinematics": ["BodyKinematics", "ChainKinematics", "body_kinematics", "chain_kinematics", "body_points",
+                   "chord_factor", "link_frames", "link_orientation", "link_point", "link_points", "tip_jacobian",
+                   "tip_position"],
+    "dynamics": ["actuator_gains", "actuator_matrix", "coriolis_matrix", "damping_matrix", "dynamics_terms",
+                 "forward_dynamics", "gravity_vector", "inverse_dynamics", "kinetic_energy", "mass_matrix",
+                 "parameter_forces", "potential_energy", "stiffness_matrix"],
+    "parameters": ["regressor", "theta", "theta_names"],
+    "references": ["Circle", "Reference", "SetPoint", "Waypoints", "paper_circle", "paper_lines"],
+    "subtasks": ["JointLimits", "ObstacleAvoidance", "Subtask"],
+    "disturbances": ["ForceFunction", "StepForce", "TipForce"],
+    "controllers": ["KINDS", "Controller", "make_controller", "paper_controller"],
+    "simulation": ["SOLVERS", "STATUS", "Scenario", "SolverConfig", "Trajectory", "simulate", "solver_for"],
+    "solvers": ["ESDIRK5", "Adams", "Rodas4", "Tsit5"],
+    "metrics": ["run_metrics"],
+    "uncertainty": ["UncertaintyModel", "make_uncertainty", "sample_key"],
+    "batch": ["batch_metrics"],
+    "programs": ["ProgramCache"],
+    "sweep": ["run_sweep"],
+    "tune": ["GainSpec", "Objective", "OptimizerConfig", "loss_and_grad", "make_objective", "make_problem",
+             "run_tuning"],
+    "config": ["ConfigError", "load_robot", "load_run", "load_sweep", "load_tune"],
+    "xla_flags": ["enable_cpu_loop_kernels"],
+}
+
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+__all__ = [*_MODULE_OF, "__version__"]
+
+
+def __getattr__(name: str):
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
