@@ -19,27 +19,36 @@ def _cache_dir() -> Path | None:
     return None if where.strip().lower() in ("off", "0", "none", "") else Path(where).expanduser()
 
 
-def _setup_jax(cache: bool = True) -> None:
-    """float64, XLA:CPU loop kernels (``xla_flags.enable_cpu_loop_kernels``: one trajectory is
-    10–30× faster), and JAX's persistent compilation cache in ``_cache_dir()``.  Sweeps keep
-    their traced programs in its ``programs/`` folder (:func:`_program_cache`)."""
+def _setup_jax(cache: bool = True, cpu_devices: bool = False) -> None:
+    """Everything the CLI sets for its own process, in one place; ``main`` calls it before it
+    imports anything heavy (the package's ``__init__`` imports neither jax nor equinox):
+
+    - ``EQX_ON_ERROR=nan`` in the environment, with the cache on, unless you set a mode and
+      unless equinox is imported already (it reads the variable when it is imported).  diffrax
+      validates the traced save grid with equinox run-time checks, which are host callbacks in
+      equinox's default mode, and a program with host callbacks is neither written to the
+      persistent compilation cache nor exportable to the program cache.  The checks cannot fail
+      here (the grid is built increasing), so equinox's documented ``nan`` mode loses nothing.
+      Called in-process after equinox was imported (as the tests do), the mode stays and such
+      programs run traced, with the program cache's warning.
+    - with ``cpu_devices`` (the sweeps): one JAX CPU device per core (:func:`_cpu_devices_per_core`);
+    - float64 (``jax_enable_x64``);
+    - XLA:CPU loop kernels (:func:`hyriso_jax.xla_flags.enable_cpu_loop_kernels`);
+    - JAX's persistent compilation cache in ``_cache_dir()`` (sweeps keep their traced programs
+      in its ``programs/`` folder, :func:`_program_cache`).
+    """
+    where = _cache_dir() if cache else None
+    if where is not None and "EQX_ON_ERROR" not in os.environ and "equinox" not in sys.modules:
+        os.environ["EQX_ON_ERROR"] = "nan"
     import jax
 
     from .xla_flags import enable_cpu_loop_kernels
 
+    if cpu_devices:
+        _cpu_devices_per_core()
     jax.config.update("jax_enable_x64", True)
     enable_cpu_loop_kernels()
-    where = _cache_dir() if cache else None
     if where is not None:
-        # diffrax validates the traced save grid with equinox run-time checks, which are host
-        # callbacks unless EQX_ON_ERROR=nan, and a program with host callbacks is never written
-        # to the persistent cache.  The checks cannot fail here (the grid is built increasing),
-        # so the CLI uses equinox's documented "nan" mode unless the user chose a mode.
-        if "EQX_ON_ERROR" not in os.environ:
-            import equinox._errors as _eqx_errors
-
-            if getattr(_eqx_errors, "EQX_ON_ERROR", None) == "raise":
-                _eqx_errors.EQX_ON_ERROR = "nan"
         jax.config.update("jax_compilation_cache_dir", str(where))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
@@ -56,13 +65,12 @@ def _program_cache():
 
 def _cpu_devices_per_core() -> None:
     """Make each CPU core a JAX device (``jax_num_cpu_devices``), so that ``batch_metrics``
-    shards a sweep's chunks over all cores: one CPU device runs a vmapped solve on one core
-    (one device per core made the adaptive circle at B = 1024 2.6× faster on 2 cores, see the
-    README).  Per-sample results agree across device counts: the adaptive loop's to rounding,
-    the robust loop's (ESDIRK5) to about its tolerance (``tests/test_batch.py``,
-    ``tests/test_sweep.py``).  Skipped when the user chose (``XLA_FLAGS`` with
-    ``--xla_force_host_platform_device_count``, or ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when JAX
-    is already running (the CLI called in-process).  Only the CPU platform is affected: on a GPU
+    shards a sweep's chunks over all cores: one CPU device runs a vmapped solve on one core, so
+    with a single device the other cores would sit idle.  Per-sample results agree across device
+    counts: the adaptive loop's to rounding, the robust loop's (ESDIRK5) to about its tolerance
+    (``tests/test_batch.py``, ``tests/test_sweep.py``).  Skipped when the user chose (``XLA_FLAGS``
+    with ``--xla_force_host_platform_device_count``, or ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when
+    JAX is already running (the CLI called in-process).  Only the CPU platform is affected: on a GPU
     machine the sweep still runs on the GPUs."""
     import jax
 
@@ -229,13 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    _setup_jax(cpu_devices=args.func is _cmd_sweep)  # first: before jax and equinox are imported
+
     from .config import ConfigError
     from .robot import RobotError
 
-    args = build_parser().parse_args(argv)
-    if args.func is _cmd_sweep:
-        _cpu_devices_per_core()
-    _setup_jax()
     try:
         return args.func(args)
     except (ConfigError, RobotError) as exc:
