@@ -1,5 +1,7 @@
-"""``xla_flags``: the XLA_FLAGS entry that lets XLA:CPU compile small solver loops into one kernel,
-and the compile options of the library's entry points."""
+"""``xla_flags``: each XLA:CPU setting of the library still has its effect on the installed JAX
+(loop kernels: the XLA_FLAGS entry hoists a loop XLA's default does not; the compile option:
+another kernel emitter; ``outside_loop_kernels``: the outer loop stays a while loop), the flag
+string's edits, and the entry points' compile options (top level only, passed through to XLA)."""
 
 import os
 import subprocess
@@ -51,23 +53,36 @@ def test_too_late_warns_and_leaves_flags(monkeypatch):
 
 
 _PROBE = """
-import jax, jax.numpy as jnp
+import sys, jax, jax.numpy as jnp
 from hyriso_jax.xla_flags import enable_cpu_loop_kernels
-enable_cpu_loop_kernels()  # after importing jax, before the first computation
+if sys.argv[1] == "enable":
+    enable_cpu_loop_kernels()  # after importing jax, before the first computation
 body = lambda c: (c[0] * 1.0001 + jnp.sin(c[0]), c[1] + 1)
 f = jax.jit(lambda x, k: jax.lax.while_loop(lambda c: c[1] < k, body, (x, 0))[0])
-print("xla_cpu_small_call" in f.lower(jnp.ones(4096), 5).compile().as_text())
+txt = f.lower(jnp.ones(4096), 5).compile().as_text()
+entry = txt[txt.index("ENTRY"):]
+entry = entry[: entry.index("\\n}")]
+print("xla_cpu_small_call" in txt, " while(" in entry)
 """
 
 
-@pytest.mark.parametrize("flags, hoisted", [("", True), (f"--xla_backend_extra_options={LOOP_KERNEL_OPTION}=0", False)])
-def test_flag_makes_xla_hoist_the_loop(flags, hoisted):
+@pytest.mark.parametrize(
+    "flags, enable, hoisted",
+    [
+        ("", "enable", True),  # the library's setting
+        ("", "-", False),  # XLA's default threshold: the loop is too large for it
+        (f"--xla_backend_extra_options={LOOP_KERNEL_OPTION}=0", "enable", False),  # the user's =0 is kept
+    ],
+)
+def test_flag_makes_xla_hoist_the_loop(flags, enable, hoisted):
     """The loop (a 4096-element carry: above XLA's default byte threshold, within its kernel
-    limits) is compiled as one hoisted call with the entry and as a plain while loop without it.
-    This fails if XLA renames the option or drops the pass; then loop kernels silently stop."""
+    limits) is compiled as one hoisted call (``xla_cpu_small_call``, no while loop left in the
+    entry computation) with the entry, and as a plain while loop with XLA's default or ``=0``.
+    This fails if XLA renames the option, drops the pass or hoists the loop by default; then
+    ``enable_cpu_loop_kernels`` would silently do nothing (or nothing more than XLA)."""
     env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
-    out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == str(hoisted)
+    out = subprocess.run([sys.executable, "-c", _PROBE, enable], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == f"{hoisted} {not hoisted}"
 
 
 @pytest.mark.parametrize("wrapped", [False, True])
@@ -78,6 +93,7 @@ def test_outside_loop_kernels_keeps_the_outer_loop_apart(wrapped):
     the inner loop becomes a kernel."""
     from hyriso_jax.xla_flags import outside_loop_kernels
 
+    assert LOOP_KERNEL_OPTION in os.environ.get("XLA_FLAGS", ""), "conftest.py enables loop kernels for this process"
     def inner(x):
         return jax.lax.while_loop(lambda c: c[0] < 10, lambda c: (c[0] + 1, c[1] * 1.01 + jnp.sin(c[1])), (0, x))[1]
 
@@ -96,6 +112,27 @@ def test_cpu_compile_options_accepted():
     come back empty, with a warning) if a jaxlib stops accepting them."""
     assert jax.default_backend() == "cpu" and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", "")
     assert xla_flags.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
+
+
+def _kernel_modules(tmp_path, options):
+    """The names of the LLVM modules XLA:CPU emits for a small program with two fusions (from
+    XLA's dump, requested by compile option for this one program)."""
+    x = jnp.ones((64, 64))
+    jax.jit(lambda a: jnp.sin(a) * a + jnp.exp(a[::-1]).sum(0), compiler_options={**options, "xla_dump_to": str(tmp_path)}
+            ).lower(x).compile()
+    return sorted(p.name.split(".", 2)[-1] for p in tmp_path.glob("*.ir-no-opt.ll"))
+
+
+def test_fusion_emitters_option_switches_the_kernel_emitter(tmp_path):
+    """With ``CPU_COMPILER_OPTIONS`` XLA:CPU emits its fusions with the older elemental emitter
+    (``*_elemental_kernel_module``); with its defaults, with the MLIR fusion emitters (none of
+    those).  This fails if the installed XLA ignores the option or has made it its default, i.e.
+    if the option has become a no-op."""
+    tuned = _kernel_modules(tmp_path / "tuned", xla_flags.CPU_COMPILER_OPTIONS)
+    default = _kernel_modules(tmp_path / "default", {})
+    assert tuned and default, (tuned, default)
+    assert all("elemental_kernel_module" in name for name in tuned), tuned
+    assert not any("elemental_kernel_module" in name for name in default), default
 
 
 def test_refused_option_warns_and_falls_back(monkeypatch):
