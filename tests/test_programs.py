@@ -7,6 +7,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import json  # noqa: E402
 import os  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -249,3 +250,41 @@ def test_the_cli_keeps_programs_in_its_cache_folder(monkeypatch, tmp_path):
     assert cli._program_cache() is None
     monkeypatch.setenv("HYRISO_CACHE_DIR", str(tmp_path))
     assert cli._program_cache().directory == tmp_path / "programs"
+
+
+CHECKED = textwrap.dedent("""
+    import json, sys, warnings, jax, jax.numpy as jnp, equinox as eqx
+    from hyriso_jax.programs import ProgramCache, _error_mode, program_key
+
+    @eqx.filter_jit
+    def checked(x):
+        return eqx.error_if(x, x < 0, "negative") * 2.0
+
+    x = jnp.asarray([1.0, 2.0])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = ProgramCache(sys.argv[1])(checked, x)
+    print(json.dumps(dict(mode=_error_mode(), key=program_key(checked, (x,)), out=[float(v) for v in out],
+                          warnings=[str(w.message) for w in caught])))
+""")
+
+
+def test_the_error_mode_is_probed_and_keyed(tmp_path):
+    """equinox's mode, found by tracing one check (public API): in ``nan`` mode a program with a
+    run-time check is exported; in ``raise`` mode (host callbacks) it runs traced, with a
+    warning that names EQX_ON_ERROR; the mode is in the key (one process per mode)."""
+    script = tmp_path / "checked.py"  # a file: the key holds a hash of the file defining the function
+    script.write_text(CHECKED)
+    runs = {}
+    for mode in ("nan", "raise"):
+        r = subprocess.run([sys.executable, str(script), str(tmp_path / mode)], capture_output=True, text=True,
+                           env=dict(os.environ, JAX_PLATFORMS="cpu", EQX_ON_ERROR=mode))
+        assert r.returncode == 0, r.stderr[-3000:]
+        runs[mode] = json.loads(r.stdout.strip().splitlines()[-1])
+    nan, raise_ = runs["nan"], runs["raise"]
+    assert not nan["mode"].startswith("callback") and raise_["mode"].startswith("callback:")
+    assert nan["key"] != raise_["key"]
+    assert nan["out"] == raise_["out"] == [2.0, 4.0]
+    assert nan["warnings"] == [] and len(files(tmp_path / "nan")) == 1
+    assert not (tmp_path / "raise").exists() or files(tmp_path / "raise") == []
+    assert any("cannot export" in w and "EQX_ON_ERROR=nan" in w for w in raise_["warnings"]), raise_["warnings"]
