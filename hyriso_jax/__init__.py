@@ -2,13 +2,14 @@
 
 The names below are imported from their submodules on first use (PEP 562), so that importing the
 package, or a light submodule such as :mod:`hyriso_jax.cli`, imports neither jax nor equinox
-until a name that needs them is used.  ``from hyriso_jax import simulate`` and
-``hyriso_jax.simulate`` work as for an eager import.
+until a name that needs them is used.  ``from hyriso_jax import simulate``, ``hyriso_jax.simulate``
+and ``hyriso_jax.runner`` (a submodule) work as for an eager import.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 
 __version__ = "0.1.0"
 
@@ -46,11 +47,13 @@ __all__ = [*_MODULE_OF, "__version__"]
 
 def __getattr__(name: str):
     module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
+    if module is not None:
+        value = getattr(importlib.import_module(f".{module}", __name__), name)
+        globals()[name] = value  # later look-ups skip this function
+        return value
+    if not name.startswith("__") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f".{name}", __name__)  # a submodule, e.g. hyriso_jax.runner
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

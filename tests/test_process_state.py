@@ -99,6 +99,13 @@ def test_lazy_exports_cover_the_public_names():
         hj.no_such_name  # noqa: B018
 
 
+def test_submodules_are_attributes_after_importing_the_package():
+    """As with the eager import before: ``import hyriso_jax`` then ``hyriso_jax.runner.…``."""
+    code = ("import json, hyriso_jax as hj; "
+            "print(json.dumps([hj.runner.__name__, hj.xla_flags.LOOP_KERNEL_OPTION, hasattr(hj, 'no_such_module')]))")
+    assert _run(code) == ["hyriso_jax.runner", "xla_cpu_small_while_loop_byte_threshold", False]
+
+
 SETUP = """
 import json, os, sys
 {before}
