@@ -13,13 +13,13 @@ Gains are array leaves (vmappable, differentiable, never a cause of recompilatio
 and ``feedforward`` are static.
 """
 
-from __future__ import annotations
 
 import abc
 from typing import NamedTuple
 
 import diffrax
 import equinox as eqx
+from equinox import AbstractVar
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -230,10 +230,10 @@ class AbstractController(eqx.Module):
     suits it better, and :meth:`sample_metrics` for per-sample sweep metrics of its own.
     """
 
-    lam: eqx.AbstractVar[Float[Array, "2 2"]]
-    pinv_threshold: eqx.AbstractVar[Float[Array, ""]]
-    pinv_max_damping: eqx.AbstractVar[Float[Array, ""]]
-    feedforward: eqx.AbstractVar[bool]
+    lam: AbstractVar[Float[Array, "2 2"]]
+    pinv_threshold: AbstractVar[Float[Array, ""]]
+    pinv_max_damping: AbstractVar[Float[Array, ""]]
+    feedforward: AbstractVar[bool]
 
     def initial_state(self, plant: Robot) -> PyTree | None:
         """The controller's own state at t = 0 (None: the law has none)."""
@@ -259,8 +259,8 @@ class AbstractPassivityController(AbstractController):
     diagonal of K_s (``n``) and ``theta0`` the nominal Θ₀ (``β``); subclasses say what Θ̂ is
     (:meth:`estimate`) and how their state evolves (:meth:`state_rate`)."""
 
-    ks: eqx.AbstractVar[Float[Array, " n"]]
-    theta0: eqx.AbstractVar[Float[Array, " beta"]]
+    ks: AbstractVar[Float[Array, " n"]]
+    theta0: AbstractVar[Float[Array, " beta"]]
 
     @abc.abstractmethod
     def estimate(self, inputs: ControlInputs, Y: list, state) -> Float[Array, " beta"]:

@@ -7,12 +7,12 @@ as ``+ J(q)ᵀ F`` by default; with ``entry="scaled"`` they enter the scaled dyn
 instead, i.e. ``+ A J(q)ᵀ F`` in eq. (1) (the paper does not say which it used).
 """
 
-from __future__ import annotations
 
 import abc
 from typing import Callable
 
 import equinox as eqx
+from equinox import AbstractVar
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -40,7 +40,7 @@ class AbstractTipForce(AbstractDisturbance):
     """A tip force ``F(t)`` (``2``) entering eq. (1) as ``Jᵀ F`` (``entry="physical"``) or eq. (2)
     as ``Jᵀ F``, i.e. ``A Jᵀ F`` in eq. (1) (``entry="scaled"``)."""
 
-    entry: eqx.AbstractVar[str]
+    entry: AbstractVar[str]
 
     @abc.abstractmethod
     def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
