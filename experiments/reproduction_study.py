@@ -638,13 +638,14 @@ def report_markdown(res: dict, a, wall: float, compute: float, plan: list[Part])
 
 
 def main(argv=None) -> int:
+    from hyriso_jax.cli import _program_cache, _setup_jax
+
+    # first, as the CLI does: float64, loop kernels, the persistent compilation cache
+    # (HYRISO_CACHE_DIR; "off" disables it) and equinox's error mode before equinox is imported
+    _setup_jax()
     argv = list(sys.argv[1:] if argv is None else argv)
     a = parse_args(argv)
     a.argv = argv
-    jax.config.update("jax_enable_x64", True)
-    from hyriso_jax.cli import _program_cache, _setup_jax
-
-    _setup_jax()  # float64 and the persistent compilation cache (HYRISO_CACHE_DIR; "off" disables it)
     programs = _program_cache()  # traced sweep programs, kept in the same cache
 
     from hyriso_jax.paper import load_paper_runs

@@ -55,10 +55,9 @@ def _first(v):
 
 
 def main(argv: list[str] | None = None) -> int:
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
     from hyriso_jax.cli import _setup_jax
+
+    _setup_jax()  # first, as the CLI does (before equinox is imported)
     from hyriso_jax.config import gains_toml, load_tune
     from hyriso_jax.runner import atomic_write_text, to_jsonable
     from hyriso_jax.tune import run_tuning
@@ -69,7 +68,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, help="override every job's number of steps")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    _setup_jax()
     jobs = args.only or JOBS
     cfgs = {j: load_tune(ROOT / "configs" / "tuning" / f"{j}.toml") for j in jobs}  # validate all first
     t0 = time.perf_counter()

@@ -21,7 +21,11 @@ import time
 from pathlib import Path
 from typing import Mapping
 
-from .config import ConfigError, RunConfig, load_run
+import numpy as np
+
+from .config import ConfigError, load_run
+from .plotting import save_error_figure, save_pose_grid
+from .runner import RunConfig, atomic_write_text, execute, save_run, to_jsonable, trajectory_arrays, with_horizon
 
 RUN_NAMES = (
     "circle_adaptive",
@@ -55,8 +59,6 @@ def default_config_dir() -> Path:
 
 def load_paper_runs(config_dir: Path | None = None, quick: bool = False) -> dict[str, RunConfig]:
     """The eight validated run configs (``--quick``: shortened horizons)."""
-    from .runner import with_horizon
-
     config_dir = Path(config_dir) if config_dir else default_config_dir()
     runs = {}
     for name in RUN_NAMES:
@@ -133,11 +135,6 @@ def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick:
 def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, progress: bool = True) -> dict:
     """Run the eight paper runs, write their outputs, the paper-style figures, ``results.json``
     and ``results.md`` into ``out``.  Every config is validated before anything runs."""
-    import numpy as np
-
-    from .plotting import save_error_figure, save_pose_grid
-    from .runner import atomic_write_text, execute, save_run, to_jsonable, trajectory_arrays
-
     runs = load_paper_runs(config_dir, quick)  # raises before any output is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

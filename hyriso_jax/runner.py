@@ -4,6 +4,7 @@ reproduce``, the experiments and the tests alike)."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import tempfile
@@ -18,6 +19,7 @@ import numpy as np
 
 from .kinematics import robot_shape
 from .metrics import run_metrics, status_name
+from .plotting import save_run_figures
 from .simulation import Scenario, SolverConfig, Trajectory, resolve_solver, simulate
 from .xla_flags import filter_jit
 
@@ -140,15 +142,11 @@ def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -
 
 def save_run(out: Path, result: RunResult, scenario: Scenario) -> dict[str, Path]:
     """Write ``summary.json``, ``trajectory.npz`` and the figures of one run into ``out``."""
-    from .plotting import save_run_figures
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     arrays = trajectory_arrays(result, scenario)
     summary = {"name": result.name, "metrics": to_jsonable(result.metrics)}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
-    import io
-
     buf = io.BytesIO()
     np.savez(buf, **{k: v for k, v in arrays.items() if k not in ("shapes", "pose_times")})
     atomic_write_bytes(out / "trajectory.npz", buf.getvalue())

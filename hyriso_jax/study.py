@@ -40,7 +40,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .config import RunConfig
+from .runner import RunConfig
 from .controllers import AbstractController, AdaptiveController, RobustController
 from .disturbances import ENTRIES, StepForce
 from .paper import VERDICTS

@@ -27,6 +27,7 @@ import jax
 from .batch import batch_metrics, resolve_layout
 from .controllers import AbstractController
 from .metrics import status_name
+from .plotting import save_ecdf
 from .programs import ProgramCache
 from .runner import RunConfig, atomic_write_bytes, atomic_write_text, solver_name, to_jsonable
 from .simulation import resolve_solver
@@ -317,8 +318,6 @@ def write_report(out: Path, summary: dict) -> None:
     """Plots (ECDF of the RMS error; error against the most influential parameters) and
     ``report.md`` embedding them."""
     from matplotlib.figure import Figure
-
-    from .plotting import save_ecdf
 
     out = Path(out)
     r = load_results(out)
