@@ -25,8 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -151,9 +149,9 @@ def sweep_config(part: Part, runs, a):
 
     from hyriso_jax import study
     from hyriso_jax.config import SOLVERS
+    from hyriso_jax.parameters import theta
     from hyriso_jax.runner import RunConfig
     from hyriso_jax.sweep import SweepConfig
-    from hyriso_jax.parameters import theta
     from hyriso_jax.uncertainty import make_uncertainty
 
     fam = part.family
@@ -626,7 +624,7 @@ def report_markdown(res: dict, a, wall: float, compute: float, plan: list[Part])
           "not measured: it changes M(q) by O(θ²) terms only |",
           "| feed-forward Ẋ_d in eq. (3) | included | eq. (4) holds only with it | measured above |",
           "| adaptation law | eq. (8) as printed | the paper's text | measured above (Â variant) |",
-          f"| null-space term | none (ψ = 0) except the avoidance subtask | the paper's runs | measured above |", ""]
+          "| null-space term | none (ψ = 0) except the avoidance subtask | the paper's runs | measured above |", ""]
     L += ["## Parts of this study", "", "| sweep folder | plants | ±rel | horizon [s] | purpose |", "|---|---|---|---|---|"]
     L += [f"| `sweeps/{p.name}` | {p.samples} | {p.rel:g} | {p.horizon:g} | {p.purpose} |" for p in plan]
     L += ["", "Each sweep folder holds its `manifest.json`, `summary.json` and per-sample chunks (re-run one sample with "
@@ -648,10 +646,10 @@ def main(argv=None) -> int:
     a.argv = argv
     programs = _program_cache()  # traced sweep programs, kept in the same cache
 
+    from hyriso_jax.controllers import RobustController
     from hyriso_jax.paper import load_paper_runs
     from hyriso_jax.parameters import theta
     from hyriso_jax.runner import atomic_write_text, to_jsonable
-    from hyriso_jax.controllers import RobustController
     from hyriso_jax.study import table_from_results
     from hyriso_jax.sweep import load_results, run_sweep
 

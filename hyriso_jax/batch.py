@@ -22,7 +22,7 @@ all of them.
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import equinox as eqx
 import jax
@@ -31,12 +31,12 @@ import numpy as np
 from jax.sharding import PartitionSpec as P
 from jaxtyping import Array, Int
 
+from ._unrolled import _PER_LEAF_MIN_BATCH
 from .controllers import AbstractController
 from .metrics import run_metrics
 from .parameters import theta
 from .programs import ProgramCache
 from .simulation import Scenario, SolverConfig, is_implicit, resolve_solver, solve, trajectory
-from ._unrolled import _PER_LEAF_MIN_BATCH
 from .uncertainty import UncertaintyModel, sample_key
 from .xla_flags import filter_jit, outside_loop_kernels
 

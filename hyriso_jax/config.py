@@ -10,8 +10,9 @@ import ast
 import dataclasses
 import math
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import diffrax
 import jax.numpy as jnp
@@ -19,18 +20,18 @@ import numpy as np
 import optimistix as optx
 
 from . import references as R
+from .batch import LAYOUTS
 from .controllers import AdaptiveController, ExactController, NominalController, RobustController
 from .disturbances import ENTRIES, StepForce
 from .parameters import theta
 from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, make_robot
 from .runner import RunConfig, with_horizon
-from .sweep import SweepConfig
 from .simulation import Scenario, SolverConfig
 from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
 from .subtasks import JointLimits, ObstacleAvoidance
-from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
+from .sweep import SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
-from .batch import LAYOUTS
+from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
 from .uncertainty import UncertaintyError, make_uncertainty
 
 

@@ -19,10 +19,10 @@ from typing import NamedTuple
 
 import diffrax
 import equinox as eqx
-from equinox import AbstractVar
 import jax
 import jax.numpy as jnp
 import numpy as np
+from equinox import AbstractVar
 from jaxtyping import Array, Float, PyTree
 
 from . import _unrolled as _u

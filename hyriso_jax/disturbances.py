@@ -9,11 +9,11 @@ instead, i.e. ``+ A J(q)ᵀ F`` in eq. (1) (the paper does not say which it used
 
 
 import abc
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
-from equinox import AbstractVar
 import jax.numpy as jnp
+from equinox import AbstractVar
 from jaxtyping import Array, Float
 
 ENTRIES = ("physical", "scaled")

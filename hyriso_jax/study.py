@@ -34,16 +34,16 @@ Static switches (eq. 3 feed-forward, disturbance entry) cost one compile each.
 from __future__ import annotations
 
 import dataclasses
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .runner import RunConfig
 from .controllers import AbstractController, AdaptiveController, RobustController
 from .disturbances import ENTRIES, StepForce
 from .paper import VERDICTS
+from .runner import RunConfig
 from .simulation import Scenario
 from .subtasks import JointCentring, ObstacleAvoidance
 

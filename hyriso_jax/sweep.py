@@ -9,20 +9,18 @@ different config (or N, B, seed) for an existing DIR is refused.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import io
 import json
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-import dataclasses
-import io
-from typing import Mapping
-
 import equinox as eqx
 import jax
+import numpy as np
 
 from .batch import batch_metrics, resolve_layout
 from .controllers import AbstractController
@@ -154,7 +152,9 @@ def _prepare(out: Path, cfg: SweepConfig, upgrade: bool = False) -> dict:
     if old.get("fingerprint") == fp:
         return manifest
     legacy = old.get("version", 1) < MANIFEST_VERSION
-    if legacy and _record(old) == _record(manifest):
+    old_rec, new_rec = _record(old), _record(manifest)
+    # a field an older manifest did not record yet (e.g. the solvers) is not compared
+    if legacy and all(old_rec[k] == new_rec[k] for k in old_rec if k in old or k == "layout"):
         if upgrade:
             atomic_write_text(man_path, json.dumps(dict(manifest, upgraded_from=old), indent=2))
             return manifest

@@ -8,8 +8,9 @@ naming the file.  What the tables mean is :mod:`hyriso_jax.config`'s business.
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import tomli_w
 

@@ -1,24 +1,12 @@
-"""Gain tuning by gradient descent through the closed-loop solve (``hyriso tune``).
+"""Gain tuning by gradient descent through the closed-loop solve (``hyriso tune``): the
+training loop, its checkpoints and its report.
 
-The tunable gains (any subset of Λ, K_s, Γ, ρ, ε and the subtask weights) live in an
-*unconstrained* pytree ``z`` (a dict of arrays): a gain without an upper bound is
-``low + exp(z)`` (positive, scale-free steps), one with bounds ``[low, high]`` is
-``low + (high − low)·sigmoid(z)``.  The objective is the mean over a batch of sampled plants
-(the sweep's uncertainty model and ``(seed, i)`` sampling) of
-
-    w_error ∫_{t ≥ transient} ‖e‖² dt + w_effort ∫ ‖p‖² dt
-        + w_collision ∫ Σ max(0, r + margin − d)² dt + w_failure · [solve failed],
-
-differentiated through ``diffrax.diffeqsolve`` with ``RecursiveCheckpointAdjoint`` (exact
-gradients of the discrete solve; ``SolverConfig.checkpoints`` trades memory for
-recomputation, see the README's tuning section for the measured figures).  The loss and its
-gradient over the whole batch are one jit-compiled call, vmapped over the samples and sharded
-over the local devices like ``batch_metrics``.
-
-The optimiser is optax: clipping by global norm, Adam on a learning-rate schedule, wrapped in
-``optax.apply_if_finite`` (a step with a non-finite gradient is skipped, not applied).  ``tune``
-checkpoints every k steps (one atomically written file) and an interrupted run resumes from
-the last checkpoint with a history identical to an uninterrupted run.
+The gains and their parameterisation are :mod:`hyriso_jax.gains`, the objective
+:mod:`hyriso_jax.objective`.  The optimiser is optax: clipping by global norm, Adam on a
+learning-rate schedule, wrapped in ``optax.apply_if_finite`` (a step with a non-finite gradient
+is skipped, not applied).  :func:`run_tuning` checkpoints every k steps (one atomically written
+file) and an interrupted run resumes from the last checkpoint with a history identical to an
+uninterrupted run.
 """
 
 from __future__ import annotations
@@ -32,310 +20,46 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jaxtyping import Array, Float
 
-from .batch import check_seed, pad_indices, sharded_vmap
-from .runner import RunConfig, atomic_write_bytes, atomic_write_text, to_jsonable
-from .simulation import AbstractRunningCost, LoopTerms, Scenario, SolverConfig, resolve_solver, solution_status, solve
-from .solvers import Tsit5
-from .subtasks import JointLimits, ObstacleAvoidance
-from .sweep import SweepConfig, load_results, run_sweep
-from .uncertainty import UncertaintyModel, sample_key
+from .gains import (  # noqa: F401  (the tuner's public names, re-exported)
+    TUNABLE,
+    GainSpec,
+    TuneError,
+    apply_gains,
+    check_specs,
+    gain_values,
+    initial_z,
+    read_gain,
+    write_gain,
+)
+from .objective import (  # noqa: F401
+    LOSS_TERMS,
+    Objective,
+    TrackingCost,
+    TuningProblem,
+    batch_loss,
+    loss_and_grad,
+    make_objective,
+    make_problem,
+    reverse_mode_solver,
+    sample_scenario,
+    solve_costs,
+)
 from .plotting import save_ecdf
+from .runner import RunConfig, atomic_write_bytes, atomic_write_text, to_jsonable
+from .simulation import Scenario
+from .sweep import SweepConfig, load_results, run_sweep
 from .xla_flags import filter_jit
 
-# gain name -> allowed shapes; a controller gain is tunable where the controller has that field
-TUNABLE = {
-    "lam": ("scalar", "diagonal"),
-    "ks": ("scalar", "diagonal"),
-    "gamma": ("scalar", "diagonal"),
-    "rho": ("scalar",),
-    "eps": ("scalar",),
-    "obstacle_weight": ("scalar",),
-    "limit_weight": ("scalar",),
-}
-_SUBTASK_GAINS = {"obstacle_weight": ObstacleAvoidance, "limit_weight": JointLimits}
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
-LOSS_TERMS = ("error", "effort", "collision", "failed")
 GRAD_NORM_WARNING = 1e6  # a larger gradient norm (w.r.t. the unconstrained gains) is reported as suspect
-
-
-class TuneError(ValueError):
-    """A tuning setup that cannot work; the message names the field."""
-
-
-@dataclasses.dataclass(frozen=True)
-class GainSpec:
-    """One tunable gain: ``name`` in ``TUNABLE``, ``shape`` "scalar" (one number for the whole
-    diagonal) or "diagonal", and bounds (``high = inf``: ``low + exp(z)``; else a sigmoid box)."""
-
-    name: str
-    shape: str = "scalar"
-    low: float = 0.0
-    high: float = math.inf
-
-    def __post_init__(self):
-        if self.name not in TUNABLE:
-            raise TuneError(f"gains: unknown gain {self.name!r}; allowed: {list(TUNABLE)}")
-        shapes = TUNABLE[self.name]
-        if self.shape not in shapes:
-            raise TuneError(f"gains.{self.name}.shape: unknown {self.shape!r}; allowed: {list(shapes)}")
-        if not (math.isfinite(self.low) and self.low >= 0):
-            raise TuneError(f"gains.{self.name}.low: must be a finite number >= 0, got {self.low}")
-        if not self.high > self.low:
-            raise TuneError(f"gains.{self.name}: need low < high, got low = {self.low}, high = {self.high}")
-
-    def natural(self, z):
-        """The gain value of the unconstrained ``z``."""
-        if math.isinf(self.high):
-            return self.low + jnp.exp(z)
-        return self.low + (self.high - self.low) * jax.nn.sigmoid(z)
-
-    def unconstrained(self, x) -> np.ndarray:
-        """The ``z`` of the gain value ``x`` (inverse of ``natural``); ``x`` must lie inside."""
-        x = np.asarray(x, dtype=float)
-        if np.any(x <= self.low) or np.any(x >= self.high):
-            raise TuneError(f"gains.{self.name}: initial value {x.tolist()} is not inside the bounds "
-                            f"({self.low}, {self.high}); widen the bounds or change the controller config")
-        if math.isinf(self.high):
-            return np.log(x - self.low)
-        u = (x - self.low) / (self.high - self.low)
-        return np.log(u) - np.log1p(-u)
-
-
-def _subtask_index(sc: Scenario, cls) -> int | None:
-    for k, st in enumerate(sc.subtasks):
-        if isinstance(st, cls):
-            return k
-    return None
-
-
-def _diag(m):
-    return jnp.diagonal(m)
-
-
-def read_gain(sc: Scenario, name: str):
-    """The current value of gain ``name`` in a scenario (diagonals as vectors)."""
-    c = sc.controller
-    if name == "lam":
-        return _diag(c.lam)
-    if name == "gamma":
-        return _diag(c.gamma)
-    if name in ("ks", "rho", "eps"):
-        return getattr(c, name)
-    k = _subtask_index(sc, ObstacleAvoidance if name == "obstacle_weight" else JointLimits)
-    return sc.subtasks[k].weight
-
-
-def write_gain(sc: Scenario, name: str, value) -> Scenario:
-    """A copy of ``sc`` with gain ``name`` set (a scalar broadcasts over a diagonal)."""
-    c = sc.controller
-    if name in ("lam", "gamma"):
-        m = getattr(c, name)
-        v = jnp.broadcast_to(value, m.shape[:1]).astype(m.dtype)
-        return eqx.tree_at(lambda s: getattr(s.controller, name), sc, jnp.diag(v))
-    if name in ("ks", "rho", "eps"):
-        old = getattr(c, name)
-        return eqx.tree_at(lambda s: getattr(s.controller, name), sc, jnp.broadcast_to(value, old.shape).astype(old.dtype))
-    k = _subtask_index(sc, ObstacleAvoidance if name == "obstacle_weight" else JointLimits)
-    return eqx.tree_at(lambda s: s.subtasks[k].weight, sc, jnp.asarray(value, sc.subtasks[k].weight.dtype))
-
-
-def check_specs(specs: tuple[GainSpec, ...], sc: Scenario) -> None:
-    """Refuse gains the scenario does not have (before any compute)."""
-    if not specs:
-        raise TuneError(f"gains: choose at least one gain to tune; allowed: {list(TUNABLE)}")
-    names = [g.name for g in specs]
-    if len(set(names)) != len(names):
-        raise TuneError(f"gains: a gain is listed twice: {names}")
-    for g in specs:
-        if g.name not in _SUBTASK_GAINS and not hasattr(sc.controller, g.name):
-            raise TuneError(f"gains.{g.name}: the {type(sc.controller).__name__} has no {g.name}")
-        if g.name.endswith("_weight"):
-            cls = ObstacleAvoidance if g.name == "obstacle_weight" else JointLimits
-            if _subtask_index(sc, cls) is None:
-                sec = "obstacles" if cls is ObstacleAvoidance else "joint_limits"
-                raise TuneError(f"gains.{g.name}: the scenario has no such subtask (set [{sec}] subtask = true)")
-        if g.name in ("lam", "gamma"):
-            m = np.asarray(getattr(sc.controller, g.name))
-            if np.any(m != np.diag(np.diagonal(m))):
-                raise TuneError(f"gains.{g.name}: only a diagonal {g.name} can be tuned; the controller's is not diagonal")
-        v = np.asarray(read_gain(sc, g.name))
-        if g.shape == "scalar" and v.ndim == 1 and np.ptp(v) > 0:
-            raise TuneError(f"gains.{g.name}.shape: 'scalar' needs equal diagonal entries, the controller has "
-                            f"{v.tolist()}; use shape = 'diagonal'")
-        g.unconstrained(v)
-
-
-def initial_z(specs: tuple[GainSpec, ...], sc: Scenario) -> dict[str, Array]:
-    """The unconstrained parameters of the scenario's current gains."""
-    check_specs(specs, sc)
-    z = {}
-    for g in specs:
-        v = np.asarray(read_gain(sc, g.name))
-        if g.shape == "scalar":
-            v = v.reshape(-1)[0]
-        z[g.name] = jnp.asarray(g.unconstrained(v), sc.q0.dtype)
-    return z
-
-
-def gain_values(z: Mapping[str, Array], specs: tuple[GainSpec, ...]) -> dict[str, Array]:
-    """The natural gain values of ``z``."""
-    return {g.name: g.natural(z[g.name]) for g in specs}
-
-
-def apply_gains(sc: Scenario, z: Mapping[str, Array], specs: tuple[GainSpec, ...]) -> Scenario:
-    """``sc`` with every tuned gain set from ``z``."""
-    for g in specs:
-        sc = write_gain(sc, g.name, g.natural(z[g.name]))
-    return sc
-
-
-class Objective(eqx.Module):
-    """Weights of the tuning objective (array leaves: changing them never retraces)."""
-
-    transient: Float[Array, ""]
-    w_error: Float[Array, ""]
-    w_effort: Float[Array, ""]
-    w_collision: Float[Array, ""]
-    margin: Float[Array, ""]
-    w_failure: Float[Array, ""]
-
-
-def make_objective(transient=0.0, w_error=1.0, w_effort=0.0, w_collision=0.0, margin=0.0, w_failure=1.0) -> Objective:
-    vals = dict(transient=transient, w_error=w_error, w_effort=w_effort, w_collision=w_collision, margin=margin,
-                w_failure=w_failure)
-    for k, v in vals.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise TuneError(f"objective.{k}: expected a finite number >= 0, got {v!r}")
-    return Objective(**{k: jnp.asarray(float(v)) for k, v in vals.items()})
-
-
-class TrackingCost(AbstractRunningCost):
-    """The objective's running costs as quadrature states: ∫‖e‖² dt from ``transient`` on,
-    ∫‖p‖² dt, and the clearance penalty ∫ Σ max(0, r + margin − d)² dt (zero without obstacles)."""
-
-    transient: Float[Array, ""]
-    margin: Float[Array, ""]
-
-    def initial(self, sc):
-        zero = jnp.zeros((), sc.q0.dtype)
-        return {"error": zero, "effort": zero, "collision": zero}
-
-    def rates(self, t, y, terms: LoopTerms, sc):
-        e2 = jnp.sum(terms.e * terms.e)
-        rates = {"error": jnp.where(t >= self.transient, e2, jnp.zeros_like(e2)), "effort": jnp.sum(terms.p * terms.p)}
-        if sc.obstacles is not None:
-            gap = jnp.maximum(sc.obstacles.r[None, :] + self.margin - sc.obstacles.distances(sc.plant, y["q"]), 0.0)
-            rates["collision"] = jnp.sum(gap * gap)
-        else:
-            rates["collision"] = jnp.zeros_like(e2)
-        return rates
-
-
-def reverse_mode_solver(config: SolverConfig, sc: Scenario):
-    """The solver of a differentiated solve: the loop's own, but diffrax's Tsit5 for the library's
-    (the backward pass through the library Tsit5's stage loop, a ``cond`` inside a scan, is slower,
-    while its forward advantage is in wide vmapped batches)."""
-    solver = resolve_solver(config, sc.controller)
-    return diffrax.Tsit5() if type(solver) is Tsit5 else solver
-
-
-def solve_costs(sc: Scenario, obj: Objective, config: SolverConfig) -> dict[str, Array]:
-    """The objective's terms of one run and their weighted ``total``.
-
-    The running costs (:class:`TrackingCost`) are integrated with the closed loop as extra ODE
-    states (to the solver's tolerance, with the transient as a step boundary), so no trajectory
-    is saved and the adjoint carries only the state.  A run stopped by a terminal event counts up
-    to its end and adds ``w_failure``."""
-    sol = solve(sc, config, cost=TrackingCost(obj.transient, obj.margin), solver=reverse_mode_solver(config, sc),
-                saveat=diffrax.SaveAt(t1=True), extra_jumps=(obj.transient,))
-    cost = jax.tree.map(lambda x: x[-1], sol.ys["cost"])
-    status = solution_status(sol)
-    failed = (status != 0).astype(sc.q0.dtype)
-    # a failed solve's partial integrals may be non-finite: its loss is then w_failure alone
-    cost = {k: jnp.where(jnp.isfinite(v), v, 0.0) for k, v in cost.items()}
-    total = obj.w_error * cost["error"] + obj.w_effort * cost["effort"] + obj.w_collision * cost["collision"] \
-        + obj.w_failure * failed
-    return {"total": total, **cost, "failed": failed, "n_steps": sol.stats["num_steps"], "status": status}
-
-
-class TuningProblem(eqx.Module):
-    """What the batch objective needs besides ``z`` and the sample indices."""
-
-    nominal: Scenario
-    model: UncertaintyModel
-    objective: Objective
-    seed: Array
-    specs: tuple[GainSpec, ...] = eqx.field(static=True)
-    solver: SolverConfig = eqx.field(static=True)
-
-
-def make_problem(nominal: Scenario, model: UncertaintyModel, objective: Objective, specs, seed: int,
-                 solver: SolverConfig) -> TuningProblem:
-    specs = tuple(specs)
-    check_specs(specs, nominal)
-    check_seed(seed)
-    return TuningProblem(nominal, model, objective, jnp.asarray(seed, jnp.uint32), specs, solver)
-
-
-def sample_scenario(problem: TuningProblem, index, z) -> Scenario:
-    """Sample ``index`` of the problem's plants, with the gains of ``z``."""
-    sc = problem.model.sample_scenario(sample_key(problem.seed, index), problem.nominal)
-    return apply_gains(sc, z, problem.specs)
-
-
-def _sample_terms(index, ops):
-    z, problem = ops
-    sc = sample_scenario(problem, index, z)
-    return solve_costs(sc, problem.objective, problem.solver)
-
-
-def _batch_loss(z, problem: TuningProblem, indices, weights, n_devices: int):
-    per = sharded_vmap(_sample_terms, indices, (z, problem), n_devices)
-    mean = {k: jnp.sum(weights * per[k]) / jnp.sum(weights) for k in ("total",) + LOSS_TERMS}
-    return mean["total"], (mean, per)
-
-
-@filter_jit
-def _loss_jit(z, problem, indices, weights, n_devices):
-    return _batch_loss(z, problem, indices, weights, n_devices)
-
-
-_value_and_grad = filter_jit(eqx.filter_value_and_grad(_batch_loss, has_aux=True))
-
-
-def _prepare_indices(indices, n_devices):
-    n_devices = n_devices or len(jax.devices())
-    idx, B = pad_indices(indices, n_devices)
-    weights = (np.arange(idx.shape[0]) < B).astype(float)
-    return jnp.asarray(idx), jnp.asarray(weights), n_devices
-
-
-def batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None):
-    """``(loss, (mean terms, per-sample terms))`` of the gains ``z`` over samples ``indices``
-    (one jit-compiled call; changing z, seeds, weights or plant values never retraces)."""
-    idx, wts, nd = _prepare_indices(indices, n_devices)
-    loss, (mean, per) = _loss_jit(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
-    B = int(np.sum(np.asarray(wts)))
-    return loss, (mean, jax.tree.map(lambda x: x[:B], per))
-
-
-def loss_and_grad(z, problem: TuningProblem, indices, n_devices: int | None = None):
-    """``((loss, (mean terms, per-sample terms)), ∂loss/∂z)`` in one jit-compiled call."""
-    idx, wts, nd = _prepare_indices(indices, n_devices)
-    return _value_and_grad(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
-
-
-# --- optimiser ----------------------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,7 +8,7 @@ the controller keeps its nominal knowledge (Θ₀).
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import equinox as eqx
 import jax
