@@ -160,3 +160,71 @@ def _sincos_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     s, c = sincos(x)
     return (s, c), (c * dx, -s * dx)
+
+
+# --- small dense linear solves on unrolled scalars ---------------------------------------------
+# Both are written out entry by entry, so that under ``jax.vmap`` every operation is one
+# element-wise loop over the batch (no LAPACK call per member).  They are two factorisations for
+# two kinds of matrix: the Cholesky one for symmetric positive definite matrices (the mass
+# matrix, eq. 1), the LU one without pivoting for the non-symmetric but diagonally dominant
+# Newton matrices of the implicit solver (``solvers.ESDIRK5``).
+
+
+def cholesky_solve(M: list, b: list) -> list:
+    """``[n]``: x with M x = b for ``[n][n]`` scalars M (symmetric positive definite; only the
+    lower triangle is read) and ``[n]`` scalars b, by an unrolled Cholesky factorisation
+    M = L Lᵀ and two triangular solves.  Structural zeros (``ZERO``) in M are skipped.  A
+    non-positive pivot gives NaN (caught by the closed loop's terminal event)."""
+    n = len(b)
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = jnp.sqrt(sub(M[j][j], *(mul(L[j][k], L[j][k]) for k in range(j))))
+        inv = 1.0 / L[j][j]
+        for i in range(j + 1, n):
+            L[i][j] = mul(sub(M[i][j], *(mul(L[i][k], L[j][k]) for k in range(j))), inv)
+    y = [None] * n
+    for i in range(n):  # L y = b
+        y[i] = sub(b[i], *(mul(L[i][k], y[k]) for k in range(i))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):  # Lᵀ x = y
+        x[i] = sub(y[i], *(mul(L[k][i], x[k]) for k in range(i + 1, n))) / L[i][i]
+    return x
+
+
+def lu_factor(S: list) -> tuple:
+    """Doolittle LU factorisation without pivoting of ``[k][k]`` scalars S (every entry an
+    array scalar; no structural zeros), S = L U with L unit lower triangular.
+
+    Returns ``(L, U, inv)``: L's entries below the diagonal, U's on and above it (the other
+    entries are not meaningful) and ``inv[p] = 1 / U[p][p]``.  Without pivoting this needs
+    non-zero leading principal minors, e.g. a diagonally dominant S."""
+    k = len(S)
+    U = [list(row) for row in S]
+    L = [[None] * k for _ in range(k)]
+    inv = [None] * k
+    for p in range(k):
+        inv[p] = 1.0 / U[p][p]
+        for i in range(p + 1, k):
+            L[i][p] = U[i][p] * inv[p]
+            for j in range(p + 1, k):
+                U[i][j] = U[i][j] - L[i][p] * U[p][j]
+    return L, U, inv
+
+
+def lu_solve(lu: tuple, b: list) -> list:
+    """``[k]``: x with S x = b, for ``lu = lu_factor(S)`` and ``[k]`` scalars b."""
+    L, U, inv = lu
+    k = len(inv)
+    z = []
+    for i in range(k):  # L z = b
+        zi = b[i]
+        for j in range(i):
+            zi = zi - L[i][j] * z[j]
+        z.append(zi)
+    x = [None] * k
+    for i in reversed(range(k)):  # U x = z
+        xi = z[i]
+        for j in range(i + 1, k):
+            xi = xi - U[i][j] * x[j]
+        x[i] = xi * inv[i]
+    return x

@@ -257,20 +257,6 @@ def solve_spd(M: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n
 
 
 def solve_spd_unrolled(M: list, b: list) -> list:
-    """``[n]``: x with M x = b for ``[n][n]`` scalars M (SPD; lower triangle read), by an unrolled
-    Cholesky of fused element-wise operations.  A non-positive pivot gives NaN (caught by the
-    solve's terminal event)."""
-    n = len(b)
-    L = [[None] * n for _ in range(n)]
-    for j in range(n):
-        L[j][j] = jnp.sqrt(_u.sub(M[j][j], *(_u.mul(L[j][k], L[j][k]) for k in range(j))))
-        inv = 1.0 / L[j][j]
-        for i in range(j + 1, n):
-            L[i][j] = _u.mul(_u.sub(M[i][j], *(_u.mul(L[i][k], L[j][k]) for k in range(j))), inv)
-    y = [None] * n
-    for i in range(n):  # L y = b
-        y[i] = _u.sub(b[i], *(_u.mul(L[i][k], y[k]) for k in range(i))) / L[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):  # Lᵀ x = y
-        x[i] = _u.sub(y[i], *(_u.mul(L[k][i], x[k]) for k in range(i + 1, n))) / L[i][i]
-    return x
+    """``[n]``: x with M x = b for ``[n][n]`` scalars M (SPD; lower triangle read) and ``[n]``
+    scalars b: the unrolled Cholesky solve :func:`hyriso_jax._unrolled.cholesky_solve`."""
+    return _u.cholesky_solve(M, b)

@@ -40,6 +40,8 @@ import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
+from . import _unrolled as _u
+
 _GAMMA = 0.25
 _A = np.array(
     [
@@ -116,29 +118,30 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
 
 
 
-# Kværnø's ESDIRK 5(4) (BIT 44, 2004; the coefficients as in diffrax's Kvaerno5): 7 stages, the
-# first explicit, all others with the diagonal γ, stiffly accurate (y₁ is the last stage), A- and
-# L-stable; the embedded order-4 solution is stage 6.  Row i of _KA holds a_ij for j < i.
-_KG = 0.26
-_KA = np.zeros((7, 7))
-_KA[1, :1] = [_KG]
-_KA[2, :2] = [0.13, 0.84033320996790809]
-_KA[3, :3] = [0.22371961478320505, 0.47675532319799699, -0.06470895363112615]
-_KA[4, :4] = [0.16648564323248321, 0.10450018841591720, 0.03631482272098715, -0.13090704451073998]
-_KA[5, :5] = [0.13855640231268224, 0, -0.04245337201752043, 0.02446657898003141, 0.61943039072480676]
-_KA[6, :6] = [0.13659751177640291, 0, -0.05496908796538376, -0.04118626728321046, 0.62993304899016403,
-              0.06962479448202728]
-_KC = np.array([0.0, 0.52, 1.230333209967908, 0.8957659843500759, 0.43639360985864756, 1.0, 1.0])
-_KB = _KA[6] + np.eye(7)[6] * _KG  # y₁ = y₀ + h Σ b_j k_j
-_KB_ERR = _KB - (_KA[5] + np.eye(7)[5] * _KG)  # y₁ − (stage 6)
-# stage predictors: the first guess of stage derivative i as a combination of the earlier ones
-_KP = np.zeros((7, 7))
-_KP[1, :1] = [1.0]
-_KP[2, :2] = [-1.366025403784441, 2.3660254037844357]
-_KP[3, :3] = [-0.19650552613122207, 0.8113579546496623, 0.38514757148155954]
-_KP[4, :3] = [0.10375304369958693, 0.937994698066431, -0.04174774176601781]
-_KP[5, :3] = [-0.17281112873898072, 0.6235784481025847, 0.5492326806363959]
-_KP[6, :6] = _KA[5, :6] + np.eye(7)[5, :6] * _KG
+def _kvaerno5_tables():
+    """Kværnø's ESDIRK 5(4) (BIT 44, 2004) from ``diffrax.Kvaerno5.tableau``, as dense arrays.
+
+    7 stages, the first explicit, all others with the diagonal γ, stiffly accurate (y₁ is the
+    last stage), A- and L-stable; the embedded order-4 solution is stage 6.  Returns
+    ``(γ, A, c, b, b_err, P)``: ``A`` (7, 7) holds a_ij for j < i (the strictly lower part; the
+    diagonal γ is applied separately), ``c`` (7,) the stage times, ``b`` (7,) the weights of
+    y₁ = y₀ + h Σ b_j k_j, ``b_err`` (7,) those of y₁ − (stage 6), and ``P`` (7, 7) the stage
+    predictors: row i combines the earlier stage derivatives into the first guess of stage i.
+    """
+    tab = diffrax.Kvaerno5.tableau
+    f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    gamma = float(tab.a_diagonal[1])
+    if not np.all(f64(tab.a_diagonal)[1:] == gamma) or tab.a_diagonal[0] != 0:
+        raise AssertionError("diffrax.Kvaerno5.tableau: expected an ESDIRK (explicit first stage, constant diagonal)")
+    A, P = np.zeros((7, 7)), np.zeros((7, 7))
+    for i, (row, pred) in enumerate(zip(tab.a_lower, tab.a_predictor)):
+        A[i + 1, : len(row)] = f64(row)
+        P[i + 1, : len(pred)] = f64(pred)
+    c = np.concatenate([[0.0], f64(tab.c)])
+    return gamma, A, c, f64(tab.b_sol), f64(tab.b_error), P
+
+
+_KG, _KA, _KC, _KB, _KB_ERR, _KP = _kvaerno5_tables()
 
 
 def _tsit5_tables():
@@ -324,40 +327,6 @@ class Adams(diffrax.AbstractAdaptiveSolver):
         return y1, y_error, dense_info, state, diffrax.RESULTS.successful
 
 
-def _lu_unrolled(S):
-    """Doolittle LU without pivoting of a small ``(k, k)`` array, on unrolled scalars
-    (``(L below the diagonal, U above it, 1/U_ii)``); one vectorised op per entry under vmap."""
-    k = S.shape[0]
-    U = [[S[i, j] for j in range(k)] for i in range(k)]
-    L = [[None] * k for _ in range(k)]
-    inv = [None] * k
-    for p in range(k):
-        inv[p] = 1.0 / U[p][p]
-        for i in range(p + 1, k):
-            L[i][p] = U[i][p] * inv[p]
-            for j in range(p + 1, k):
-                U[i][j] = U[i][j] - L[i][p] * U[p][j]
-    return L, U, inv
-
-
-def _lu_solve_unrolled(lu, b):
-    L, U, inv = lu
-    k = len(inv)
-    z = []
-    for i in range(k):
-        zi = b[i]
-        for j in range(i):
-            zi = zi - L[i][j] * z[j]
-        z.append(zi)
-    x = [None] * k
-    for i in reversed(range(k)):
-        xi = z[i]
-        for j in range(i + 1, k):
-            xi = xi - U[i][j] * x[j]
-        x[i] = xi * inv[i]
-    return jnp.stack(x)
-
-
 def _second_order_flatten(y):
     """``(x = [q, q̇, rest], unflatten, n)`` for a state dict with ``d q/dt = q̇``."""
     if not (isinstance(y, dict) and "q" in y and "qd" in y and jnp.shape(y["q"]) == jnp.shape(y["qd"])):
@@ -451,11 +420,12 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]
         S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))
-        lu = _lu_unrolled(S)
+        lu = _u.lu_factor([[S[i, j] for j in range(k)] for i in range(k)])
 
         def solve(r):  # W d = r with W = I − hγJ, J = [[0, I, 0], G]
             r_q, r_r = r[:n], r[n:]
-            d_r = _lu_solve_unrolled(lu, r_r + hg * jnp.sum(Gq * r_q, axis=1))
+            rhs = r_r + hg * jnp.sum(Gq * r_q, axis=1)
+            d_r = jnp.stack(_u.lu_solve(lu, [rhs[i] for i in range(k)]))
             return jnp.concatenate([r_q + hg * d_r[:n], d_r])
 
         scale = self.atol + self.rtol * jnp.abs(x0)
