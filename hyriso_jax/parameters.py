@@ -17,27 +17,17 @@ plain autodiff definitions.
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float
 
 from . import _unrolled as _u
 from .dynamics import parameter_forces_unrolled
 from .kinematics import chain_kinematics
-from .robot import Robot, RobotStructure
+from .robot import Robot, RobotStructure, theta  # noqa: F401  (theta: Θ₂ of a robot, defined with it)
 
 
 def theta_names(robot: Robot) -> list[str]:
     """Names of the entries of Θ₂, e.g. ``"m3/a2"``."""
     return list(robot.structure.theta_names)
-
-
-def theta(robot: Robot) -> Float[Array, " beta"]:
-    """Θ₂ of ``robot``'s physical parameters (the map physical → Θ₂; a sampled plant gives its
-    true Θ₂).  Works for a batch of robots (leading axes) too."""
-    s = robot.structure
-    k = np.array([k for k, _ in s.theta_layout], dtype=int)
-    g = np.array([g for _, g in s.theta_layout], dtype=int)
-    return robot.values[..., k] / robot.gains[..., g]
 
 
 def regressor_unrolled(structure: RobotStructure, W: list) -> list:

@@ -288,6 +288,197 @@ def _check_number(field: str, value, *, positive: bool) -> float:
     return value
 
 
+class _ParameterTable:
+    """The entries of ``Robot.values`` as they are added: default per-link names (``m3``, ``I1``
+    …) or the names of shared parameters, each shared one stored once, at its first use."""
+
+    def __init__(self, shared: Mapping[str, float]):
+        self.shared = shared
+        self.names: list[str] = []
+        self.values: list[float] = []
+        self.used_shared: set[str] = set()
+
+    def add(self, field: str, default_name: str, value: ParamValue, *, positive: bool) -> int:
+        """The index of ``value`` in the table: a number is validated and appended under
+        ``default_name``; a string must name a shared parameter (> 0 if ``positive``)."""
+        if isinstance(value, str):
+            return self._add_shared(field, value, positive=positive)
+        self.names.append(default_name)
+        self.values.append(_check_number(field, value, positive=positive))
+        return len(self.names) - 1
+
+    def _add_shared(self, field: str, value: str, *, positive: bool) -> int:
+        shared = self.shared
+        if value not in shared:
+            raise RobotError(f"{field}: {value!r} is not a shared parameter; defined: {sorted(shared) or 'none'}")
+        if positive and shared[value] <= 0:
+            raise RobotError(f"shared.{value} (used by {field}): must be > 0, got {shared[value]}")
+        if value in self.names:
+            return self.names.index(value)
+        self.used_shared.add(value)
+        self.names.append(value)
+        self.values.append(float(shared[value]))
+        return len(self.names) - 1
+
+    def check_complete(self) -> None:
+        """Every shared parameter is used, and no name occurs twice."""
+        unused = sorted(set(self.shared) - self.used_shared)
+        if unused:
+            raise RobotError(f"shared: {unused} defined but used by no link; refer to them by name or remove them")
+        names = self.names
+        if len(set(names)) != len(names):
+            dup = sorted({x for x in names if names.count(x) > 1})
+            raise RobotError(f"shared: parameter name(s) {dup} clash with default per-link names; rename them")
+
+
+@dataclasses.dataclass
+class _Chain:
+    """Per-link data collected while walking the links (lists grow by one entry per link,
+    ``var_group`` by one per configuration variable)."""
+
+    kinds: list = dataclasses.field(default_factory=list)
+    joints: list = dataclasses.field(default_factory=list)
+    lengths: list = dataclasses.field(default_factory=list)
+    joint_var: list = dataclasses.field(default_factory=list)
+    bend_var: list = dataclasses.field(default_factory=list)
+    var_group: list = dataclasses.field(default_factory=list)
+    motor_idx: list = dataclasses.field(default_factory=list)
+    mass_idx: list = dataclasses.field(default_factory=list)
+    inertia_idx: list = dataclasses.field(default_factory=list)
+
+
+def _check_groups(groups: Mapping[str, float]) -> tuple[tuple[str, ...], list[float]]:
+    """``(group names, gains)``: at least one group, every gain > 0."""
+    if not groups:
+        raise RobotError("groups: at least one actuator group (name = gain) is required")
+    names = tuple(groups)
+    return names, [_check_number(f"groups.{g}", groups[g], positive=True) for g in names]
+
+
+def _check_shared(shared: Mapping[str, float]) -> None:
+    """Every shared value is a number >= 0 (> 0 where a link uses it as a mass: checked on use)."""
+    for key, val in shared.items():
+        _check_number(f"shared.{key}", val, positive=False)
+
+
+def _check_gravity(gravity) -> list[float]:
+    if isinstance(gravity, (str, bytes)) or not hasattr(gravity, "__len__") or len(gravity) != 2:
+        raise RobotError(f"gravity: expected 2 numbers [gx, gy], got {gravity!r}")
+    return [_check_finite(f"gravity[{i}]", g) for i, g in enumerate(gravity)]
+
+
+def _group_index(field: str, group, group_names: tuple[str, ...]) -> int:
+    """The index of actuator group ``group`` (required: every configuration variable has one)."""
+    if group is None:
+        raise RobotError(f"{field}: missing; every configuration variable needs an actuator group, one of {list(group_names)}")
+    if group not in group_names:
+        raise RobotError(f"{field}: unknown actuator group {group!r}; allowed: {list(group_names)}")
+    return group_names.index(group)
+
+
+def _check_link_type(f: str, ln: LinkSpec) -> None:
+    if ln.kind not in LINK_KINDS:
+        raise RobotError(f"{f}.kind: unknown link kind {ln.kind!r}; allowed: {list(LINK_KINDS)}")
+    if ln.joint not in JOINT_TYPES:
+        raise RobotError(f"{f}.joint: unknown joint type {ln.joint!r}; allowed: {list(JOINT_TYPES)}")
+
+
+def _add_variables(f: str, ln: LinkSpec, group_names: tuple[str, ...], chain: _Chain) -> None:
+    """The link's configuration variables, in q order: the joint angle (revolute joints), then
+    the bending angle θ (soft links), each with its actuator group."""
+    if ln.joint == "revolute":
+        chain.var_group.append(_group_index(f"{f}.joint_group", ln.joint_group, group_names))
+        chain.joint_var.append(len(chain.var_group) - 1)
+    else:
+        if ln.joint_group is not None:
+            raise RobotError(f"{f}.joint_group: a fixed joint has no actuator; remove it or use joint = 'revolute'")
+        chain.joint_var.append(-1)
+    if ln.kind == "soft":
+        chain.var_group.append(_group_index(f"{f}.bending_group", ln.bending_group, group_names))
+        chain.bend_var.append(len(chain.var_group) - 1)
+    else:
+        if ln.bending_group is not None:
+            raise RobotError(f"{f}.bending_group: only soft links bend; remove it")
+        chain.bend_var.append(-1)
+
+
+def _check_kind_fields(f: str, ln: LinkSpec) -> None:
+    """Fields that the link's kind does not have must be absent."""
+    if ln.kind == "soft":
+        if ln.inertia is not None:
+            raise RobotError(f"{f}.inertia: soft links have no rotational inertia (augmented formulation); remove it")
+    else:
+        for fld in ("stiffness", "damping"):
+            if getattr(ln, fld) is not None:
+                raise RobotError(f"{f}.{fld}: only soft links have {fld}; remove it")
+
+
+def _add_motor(f: str, i: int, ln: LinkSpec, table: _ParameterTable) -> int:
+    """The parameter index of the motor at the link's base joint, or -1 (none, or link 1's base
+    motor, which does not move: ignored, but it must still be valid)."""
+    if ln.motor_mass is None:
+        return -1
+    if ln.joint != "revolute":
+        raise RobotError(f"{f}.motor_mass: motors sit at revolute joints; this joint is fixed")
+    if i == 0:
+        if not isinstance(ln.motor_mass, str):
+            _check_number(f"{f}.motor_mass", ln.motor_mass, positive=False)
+        return -1
+    return table.add(f"{f}.motor_mass", f"mm{i + 1}", ln.motor_mass, positive=False)
+
+
+def _add_inertia(f: str, i: int, ln: LinkSpec, table: _ParameterTable) -> int:
+    """The parameter index of a rigid link's rotational inertia (required), -1 for soft links."""
+    if ln.kind != "rigid":
+        return -1
+    if ln.inertia is None:
+        raise RobotError(f"{f}.inertia: missing; a rigid link needs its rotational inertia about the centroid (>= 0)")
+    return table.add(f"{f}.inertia", f"I{i + 1}", ln.inertia, positive=False)
+
+
+def _walk_links(links: Sequence[LinkSpec], group_names: tuple[str, ...], table: _ParameterTable) -> _Chain:
+    """Validate every link and collect its variables and inertial parameters, in chain order
+    (per link: motor at the base joint, link mass, link inertia)."""
+    chain = _Chain()
+    for i, ln in enumerate(links):
+        f = f"links[{i}]"
+        _check_link_type(f, ln)
+        chain.kinds.append(ln.kind)
+        chain.joints.append(ln.joint)
+        chain.lengths.append(_check_number(f"{f}.length", ln.length, positive=True))
+        _add_variables(f, ln, group_names, chain)
+        _check_kind_fields(f, ln)
+        chain.motor_idx.append(_add_motor(f, i, ln, table))
+        chain.mass_idx.append(table.add(f"{f}.mass", f"m{i + 1}", ln.mass, positive=True))
+        chain.inertia_idx.append(_add_inertia(f, i, ln, table))
+    return chain
+
+
+def _add_soft_parameters(links: Sequence[LinkSpec], table: _ParameterTable) -> tuple[list[int], list[int]]:
+    """``(damping_idx, stiffness_idx)`` per link (-1 for rigid links): every soft link's damping,
+    then every soft link's stiffness (required, >= 0)."""
+    out = {}
+    for fld in ("damping", "stiffness"):
+        idx = [-1] * len(links)
+        for i, ln in enumerate(links):
+            if ln.kind == "soft":
+                val = getattr(ln, fld)
+                if val is None:
+                    raise RobotError(f"links[{i}].{fld}: missing; a soft link needs its bending {fld} (>= 0)")
+                idx[i] = table.add(f"links[{i}].{fld}", f"{fld[0]}{i + 1}", val, positive=False)
+        out[fld] = idx
+    return out["damping"], out["stiffness"]
+
+
+def _check_variables(group_names: tuple[str, ...], var_group: list[int]) -> None:
+    """Every group actuates some variable, and there is at least one variable."""
+    if len(set(var_group)) != len(group_names):
+        unused_g = [g for k, g in enumerate(group_names) if k not in var_group]
+        raise RobotError(f"groups: {unused_g} actuate no configuration variable; remove them")
+    if not var_group:
+        raise RobotError("links: the robot has no configuration variable (all joints fixed and all links rigid)")
+
+
 def make_robot(
     links: Sequence[LinkSpec],
     groups: Mapping[str, float],
@@ -306,153 +497,60 @@ def make_robot(
         gravity: the gravity vector (default zero).
         name: a label.
 
+    The entries of ``Robot.values`` are, in order: per link its motor mass, mass and inertia,
+    then m*, then every soft link's damping, then every soft link's stiffness (a shared
+    parameter at its first use only).  The leaves are float64 arrays under ``jax_enable_x64``
+    (float32 otherwise).
+
     Raises:
         RobotError: naming the offending field (``links[2].stiffness`` …) and what is allowed.
     """
     shared = dict(shared or {})
     if not links:
         raise RobotError("links: at least one link is required")
-    if not groups:
-        raise RobotError("groups: at least one actuator group (name = gain) is required")
-    group_names = tuple(groups)
-    gains = [_check_number(f"groups.{g}", groups[g], positive=True) for g in group_names]
-    for key, val in shared.items():
-        # shared parameters: masses must be > 0 where used as link masses; checked on use below
-        _check_number(f"shared.{key}", val, positive=False)
-    if isinstance(gravity, (str, bytes)) or not hasattr(gravity, "__len__") or len(gravity) != 2:
-        raise RobotError(f"gravity: expected 2 numbers [gx, gy], got {gravity!r}")
-    grav = [_check_finite(f"gravity[{i}]", g) for i, g in enumerate(gravity)]
+    group_names, gains = _check_groups(groups)
+    _check_shared(shared)
+    grav = _check_gravity(gravity)
 
-    names: list[str] = []
-    values: list[float] = []
-    used_shared: set[str] = set()
-
-    def add(field: str, default_name: str, value, *, positive: bool) -> int:
-        if isinstance(value, str):
-            if value not in shared:
-                raise RobotError(
-                    f"{field}: {value!r} is not a shared parameter; defined: {sorted(shared) or 'none'}"
-                )
-            if positive and shared[value] <= 0:
-                raise RobotError(f"shared.{value} (used by {field}): must be > 0, got {shared[value]}")
-            if value in names:
-                return names.index(value)
-            used_shared.add(value)
-            names.append(value)
-            values.append(float(shared[value]))
-            return len(names) - 1
-        names.append(default_name)
-        values.append(_check_number(field, value, positive=positive))
-        return len(names) - 1
-
-    n = len(links)
-    kinds, joints = [], []
-    joint_var, bend_var, var_group = [], [], []
-    mass_idx, inertia_idx, motor_idx = [], [], []
-    lengths = []
-
-    def group_of(field: str, g) -> int:
-        if g is None:
-            raise RobotError(f"{field}: missing; every configuration variable needs an actuator group, one of {list(group_names)}")
-        if g not in group_names:
-            raise RobotError(f"{field}: unknown actuator group {g!r}; allowed: {list(group_names)}")
-        return group_names.index(g)
-
-    for i, ln in enumerate(links):
-        f = f"links[{i}]"
-        if ln.kind not in LINK_KINDS:
-            raise RobotError(f"{f}.kind: unknown link kind {ln.kind!r}; allowed: {list(LINK_KINDS)}")
-        if ln.joint not in JOINT_TYPES:
-            raise RobotError(f"{f}.joint: unknown joint type {ln.joint!r}; allowed: {list(JOINT_TYPES)}")
-        kinds.append(ln.kind)
-        joints.append(ln.joint)
-        lengths.append(_check_number(f"{f}.length", ln.length, positive=True))
-        if ln.joint == "revolute":
-            var_group.append(group_of(f"{f}.joint_group", ln.joint_group))
-            joint_var.append(len(var_group) - 1)
-        else:
-            if ln.joint_group is not None:
-                raise RobotError(f"{f}.joint_group: a fixed joint has no actuator; remove it or use joint = 'revolute'")
-            joint_var.append(-1)
-        if ln.kind == "soft":
-            var_group.append(group_of(f"{f}.bending_group", ln.bending_group))
-            bend_var.append(len(var_group) - 1)
-            if ln.inertia is not None:
-                raise RobotError(f"{f}.inertia: soft links have no rotational inertia (augmented formulation); remove it")
-        else:
-            bend_var.append(-1)
-            if ln.bending_group is not None:
-                raise RobotError(f"{f}.bending_group: only soft links bend; remove it")
-            for fld in ("stiffness", "damping"):
-                if getattr(ln, fld) is not None:
-                    raise RobotError(f"{f}.{fld}: only soft links have {fld}; remove it")
-        # inertial parameters in chain order: motor at the base joint, link mass, link inertia
-        if ln.motor_mass is not None:
-            if ln.joint != "revolute":
-                raise RobotError(f"{f}.motor_mass: motors sit at revolute joints; this joint is fixed")
-            if i == 0:  # the base motor does not move: it is ignored (but must still be valid)
-                if not isinstance(ln.motor_mass, str):
-                    _check_number(f"{f}.motor_mass", ln.motor_mass, positive=False)
-                motor_idx.append(-1)
-            else:
-                motor_idx.append(add(f"{f}.motor_mass", f"mm{i + 1}", ln.motor_mass, positive=False))
-        else:
-            motor_idx.append(-1)
-        mass_idx.append(add(f"{f}.mass", f"m{i + 1}", ln.mass, positive=True))
-        if ln.kind == "rigid":
-            if ln.inertia is None:
-                raise RobotError(f"{f}.inertia: missing; a rigid link needs its rotational inertia about the centroid (>= 0)")
-            inertia_idx.append(add(f"{f}.inertia", f"I{i + 1}", ln.inertia, positive=False))
-        else:
-            inertia_idx.append(-1)
-
-    ee_idx = -1 if end_effector_mass is None else add("end_effector_mass", "m*", end_effector_mass, positive=False)
-    damping_idx, stiffness_idx = [-1] * n, [-1] * n
-    for fld, target in (("damping", damping_idx), ("stiffness", stiffness_idx)):
-        letter = fld[0]
-        for i, ln in enumerate(links):
-            if ln.kind == "soft":
-                val = getattr(ln, fld)
-                if val is None:
-                    raise RobotError(f"links[{i}].{fld}: missing; a soft link needs its bending {fld} (>= 0)")
-                target[i] = add(f"links[{i}].{fld}", f"{letter}{i + 1}", val, positive=False)
-
-    unused = sorted(set(shared) - used_shared)
-    if unused:
-        raise RobotError(f"shared: {unused} defined but used by no link; refer to them by name or remove them")
-    if len(set(names)) != len(names):
-        dup = sorted({x for x in names if names.count(x) > 1})
-        raise RobotError(f"shared: parameter name(s) {dup} clash with default per-link names; rename them")
-    if len(set(var_group)) != len(group_names):
-        unused_g = [g for k, g in enumerate(group_names) if k not in var_group]
-        raise RobotError(f"groups: {unused_g} actuate no configuration variable; remove them")
-    if not var_group:
-        raise RobotError("links: the robot has no configuration variable (all joints fixed and all links rigid)")
+    table = _ParameterTable(shared)
+    chain = _walk_links(links, group_names, table)
+    ee_idx = -1 if end_effector_mass is None else table.add("end_effector_mass", "m*", end_effector_mass, positive=False)
+    damping_idx, stiffness_idx = _add_soft_parameters(links, table)
+    table.check_complete()
+    _check_variables(group_names, chain.var_group)
 
     structure = RobotStructure(
         name=name,
-        kinds=tuple(kinds),
-        joints=tuple(joints),
-        joint_var=tuple(joint_var),
-        bend_var=tuple(bend_var),
-        var_group=tuple(var_group),
+        kinds=tuple(chain.kinds),
+        joints=tuple(chain.joints),
+        joint_var=tuple(chain.joint_var),
+        bend_var=tuple(chain.bend_var),
+        var_group=tuple(chain.var_group),
         group_names=group_names,
-        param_names=tuple(names),
-        mass_idx=tuple(mass_idx),
-        inertia_idx=tuple(inertia_idx),
-        motor_idx=tuple(motor_idx),
+        param_names=tuple(table.names),
+        mass_idx=tuple(chain.mass_idx),
+        inertia_idx=tuple(chain.inertia_idx),
+        motor_idx=tuple(chain.motor_idx),
         damping_idx=tuple(damping_idx),
         stiffness_idx=tuple(stiffness_idx),
         ee_idx=ee_idx,
     )
     arr = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731  (float64 only under x64)
-    return Robot(structure, arr(lengths), arr(values), arr(gains), arr(grav))
+    return Robot(structure, arr(chain.lengths), arr(table.values), arr(gains), arr(grav))
+
+
+def theta(robot: Robot) -> Float[Array, " beta"]:
+    """Θ₂ of ``robot``'s physical parameters (eq. 2): entry (φ_k, g) of
+    ``structure.theta_layout`` is ``φ_k / a_g``.  Works for a batch of robots (leading axes on
+    the leaves; the result is ``(..., β)``); a sampled plant gives its true Θ₂."""
+    s = robot.structure
+    k = np.array([k for k, _ in s.theta_layout], dtype=int)
+    g = np.array([g for _, g in s.theta_layout], dtype=int)
+    return robot.values[..., k] / robot.gains[..., g]
 
 
 def describe(robot: Robot) -> str:
     """A human-readable summary of a robot (links, variables, parameters, Θ₂)."""
-    from .parameters import theta  # local import: robot sits below regressor
-
     s = robot.structure
     lines = [f"robot {s.name!r}: {s.n_links} links, α = {s.n_vars} configuration variables, β = {s.n_theta}"]
     for i in range(s.n_links):
