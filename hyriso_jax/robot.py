@@ -29,6 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import builtin_robots as _designs
+
 LINK_KINDS = ("rigid", "soft")
 JOINT_TYPES = ("revolute", "fixed")
 
@@ -573,21 +575,21 @@ def describe(robot: Robot) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def _from_design(design: Mapping) -> Robot:
+    """A robot from a design table of :mod:`hyriso_jax.builtin_robots`."""
+    links = [LinkSpec(**ln) for ln in design["links"]]
+    return make_robot(links, design["groups"], design.get("end_effector_mass"), design.get("shared"),
+                      design.get("gravity", (0.0, 0.0)), name=design["name"])
+
+
 def paper_robot() -> Robot:
-    """The paper's 2R2S robot of Sec. V-A with its true parameters.
+    """The paper's 2R2S robot of Sec. V-A with its true parameters (α = 4, β = 13).
 
     Rigid, rigid, soft, soft; revolute, revolute, fixed, fixed; L = 1 m each;
     m = [0.3, 0.3, 0.51, 0.51] kg; I = 0.025 kg m²; motor mass 0.1 kg at the R-R joint;
     m* = 0.25 kg; shared k = 0.03, d = 0.05; A = diag(2, 2, 0.1, 0.1).
     """
-    R, S = "rigid", "soft"
-    links = [
-        LinkSpec(R, "revolute", 1.0, 0.3, inertia=0.025, joint_group="a1"),
-        LinkSpec(R, "revolute", 1.0, 0.3, inertia=0.025, motor_mass=0.1, joint_group="a1"),
-        LinkSpec(S, "fixed", 1.0, 0.51, stiffness="k", damping="d", bending_group="a2"),
-        LinkSpec(S, "fixed", 1.0, 0.51, stiffness="k", damping="d", bending_group="a2"),
-    ]
-    return make_robot(links, {"a1": 2.0, "a2": 0.1}, 0.25, {"k": 0.03, "d": 0.05}, name="paper_2R2S")
+    return _from_design(_designs.PAPER_2R2S)
 
 
 def rsrrss_robot() -> Robot:
@@ -598,14 +600,7 @@ def rsrrss_robot() -> Robot:
     at every revolute joint but the base; m* = 0.2 kg. Groups: "motor" (a = 2) for every joint,
     "bend" (a = 0.1) for every bending variable.
     """
-    R, S = "rigid", "soft"
-    I = 0.3 * 0.8**2 / 12
-    rig = lambda mm: LinkSpec(R, "revolute", 0.8, 0.3, inertia=I, motor_mass=mm, joint_group="motor")  # noqa: E731
-    soft = lambda: LinkSpec(  # noqa: E731
-        S, "revolute", 0.6, 0.3, stiffness="k", damping="d", motor_mass=0.1, joint_group="motor", bending_group="bend"
-    )
-    links = [rig(None), soft(), rig(0.1), rig(0.1), soft(), soft()]
-    return make_robot(links, {"motor": 2.0, "bend": 0.1}, 0.2, {"k": 0.03, "d": 0.05}, name="RSRRSS")
+    return _from_design(_designs.RSRRSS)
 
 
 def rrrrss_robot() -> Robot:
@@ -615,12 +610,7 @@ def rrrrss_robot() -> Robot:
     at the three moving R-R joints; soft links L = 0.8 m, m = 0.4 kg, shared k = 0.03, d = 0.05;
     m* = 0.2 kg. Groups: "motor" (a = 2), "bend" (a = 0.1).
     """
-    R, S = "rigid", "soft"
-    I = 0.25 * 0.6**2 / 12
-    rig = lambda mm: LinkSpec(R, "revolute", 0.6, 0.25, inertia=I, motor_mass=mm, joint_group="motor")  # noqa: E731
-    soft = LinkSpec(S, "fixed", 0.8, 0.4, stiffness="k", damping="d", bending_group="bend")
-    links = [rig(None), rig(0.1), rig(0.1), rig(0.1), soft, soft]
-    return make_robot(links, {"motor": 2.0, "bend": 0.1}, 0.2, {"k": 0.03, "d": 0.05}, name="RRRRSS")
+    return _from_design(_designs.RRRRSS)
 
 
 BUILTIN_ROBOTS = {"paper_2R2S": paper_robot, "RSRRSS": rsrrss_robot, "RRRRSS": rrrrss_robot}

@@ -158,6 +158,39 @@ def test_toml_matches_builtin(name):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=0, err_msg=field)
 
 
+@pytest.mark.parametrize("name", list(BUILTINS))
+def test_toml_file_equals_builtin_design_table(name):
+    """configs/robots/<name>.toml and hyriso_jax.builtin_robots hold the same description, key
+    for key (the TOML's ``description`` aside); numbers agree to rounding (RSRRSS's inertias are
+    m L²/12 computed in the design table and 0.016 in the file)."""
+    import tomllib
+
+    from hyriso_jax.builtin_robots import DESIGNS
+
+    toml = tomllib.loads((CONFIGS / f"{name}.toml").read_text())
+    design = DESIGNS[name]
+    toml.pop("description", None)
+    toml.setdefault("gravity", [0.0, 0.0])
+
+    def same(a, b, where):
+        if isinstance(a, dict):
+            a = {k: v for k, v in a.items() if v is not None}
+            b = {k: v for k, v in b.items() if v is not None}
+            assert set(a) == set(b), where
+            for k in a:
+                same(a[k], b[k], f"{where}.{k}")
+        elif isinstance(a, (list, tuple)):
+            assert len(a) == len(b), where
+            for i, (x, y) in enumerate(zip(a, b)):
+                same(x, y, f"{where}[{i}]")
+        elif isinstance(a, str):
+            assert a == b, where
+        else:
+            assert b == pytest.approx(a, rel=1e-15, abs=0), where
+
+    same(design, toml, name)
+
+
 def test_load_robot_builtin_name():
     assert load_robot("RSRRSS").structure == hj.rsrrss_robot().structure
 
@@ -246,3 +279,43 @@ def test_valid_variant_loads_with_its_values(tmp_path):
     assert float(robot.parameters()["k"]) == 0.07
     np.testing.assert_array_equal(np.asarray(robot.gravity), [0.0, -9.81])
     assert robot.structure.param_names == hj.paper_robot().structure.param_names
+
+
+# ---------------------------------------------------------------------------------------------
+# The model layer's imports
+# ---------------------------------------------------------------------------------------------
+# module -> the package modules it may import (one-way: each only from those listed before it)
+MODEL_IMPORTS = {
+    "_unrolled": set(),
+    "builtin_robots": set(),
+    "robot": {"builtin_robots"},
+    "kinematics": {"_unrolled", "robot"},
+    "dynamics": {"_unrolled", "robot", "kinematics"},
+    "parameters": {"_unrolled", "robot", "kinematics", "dynamics"},
+    "solvers": {"_unrolled"},
+}
+
+
+@pytest.mark.parametrize("module", list(MODEL_IMPORTS))
+def test_model_layer_imports_are_one_way_and_at_module_level(module):
+    """The model modules import only lower model modules, all at module level (no function-local
+    import that would hide a cycle), and nothing from the control, closed-loop or config layers."""
+    import ast
+
+    path = Path(hj.__file__).parent / f"{module}.py"
+    tree = ast.parse(path.read_text())
+    top = set(tree.body)
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            names = [node.module] if node.module else [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("hyriso_jax"):
+            names = [(node.module.split(".") + [""])[1] or a.name for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name.split(".")[1] for a in node.names if a.name.startswith("hyriso_jax.")]
+        else:
+            continue
+        if names:
+            assert node in top, f"{module}.py:{node.lineno}: function-local import of {names}"
+        found.update(names)
+    assert found <= MODEL_IMPORTS[module], f"{module} imports {sorted(found - MODEL_IMPORTS[module])}"
