@@ -2,8 +2,8 @@
 
 Under ``jax.vmap`` every scalar becomes one contiguous ``(B,)`` vector, so each operation is a
 fully vectorised loop over the batch.  The same formulas on small ``(n, 2, n)`` arrays leave XLA
-on CPU with tiny minor dimensions, reductions and broadcasts: measured ~10× slower per state at
-B = 1024 (``experiments/benchmark.py``, model section).
+on CPU with tiny minor dimensions, reductions and broadcasts, which is much slower per state
+(``experiments/benchmark.py``, model section); this module is the closed loop's hot path.
 
 The Python float ``0.0`` stands for a *structural* zero (known when tracing): sums skip it and
 products with it stay ``0.0``, so the sparsity of the chain costs nothing at run time.
@@ -80,21 +80,22 @@ def stack(xs, like) -> "jnp.ndarray":
 def barrier(tree):
     """Materialise the array leaves of ``tree`` once (structural zeros kept).
 
+    Returns a tree of the same structure whose leaves equal the inputs exactly (``x + 0``), its
+    derivative is the identity (forward and reverse mode).
+
     XLA on CPU fuses element-wise producers into every consumer, recomputing them: for a graph of
-    shared scalars every output recomputes the whole graph (measured: 27× the sines of the jaxpr
-    in a closed loop with 17 outputs).  ``lax.optimization_barrier`` does not stop this on CPU
-    (it is expanded before fusion); a reduction does: a value summed with zero over a pair axis
-    is evaluated by XLA as one kernel writing one array.
+    shared scalars every output would recompute the whole graph.  ``lax.optimization_barrier``
+    does not stop this on CPU (it is expanded before fusion); a reduction does: a value summed
+    with zero over a pair axis is evaluated by XLA as one kernel writing one array.
 
     How the leaves are grouped into such kernels depends on the batch size (a ``custom_vmap``
     rule): unbatched they are stacked into one kernel, which keeps the kernel count, and so the
     per-kernel launch cost, low.  Under ``jax.vmap`` of a large batch the stacked form puts
     the batch axis first, (B, k), so every consumer reads its leaf with stride k, and the stack
-    and the reduction go through slow generic kernels.  One kernel per leaf made the vmapped
-    closed-loop right-hand side 1.7–1.9× faster at B = 1024 and 1.3× at B = 256, but 1.2–1.3×
-    slower at B = 16 … 64, where the launch cost per kernel dominates (A/B runs in one process
-    on the 2-core benchmark machine, 2026-12-15).  So batches below ``_PER_LEAF_MIN_BATCH`` keep one stacked kernel, with the batch
-    axis last.
+    and the reduction go through slow generic kernels; one kernel per leaf is faster there, but
+    slower on small batches, where the launch cost per kernel dominates.  So batches from
+    ``_PER_LEAF_MIN_BATCH`` on get one kernel per leaf, smaller ones one stacked kernel with the
+    batch axis last.
     """
     leaves, treedef = jax.tree.flatten(tree, is_leaf=is_zero)
     idx = [i for i, l in enumerate(leaves) if not is_zero(l)]
@@ -106,8 +107,8 @@ def barrier(tree):
     return jax.tree.unflatten(treedef, leaves)
 
 
-# the batch size from which `barrier` materialises each leaf in its own kernel (the crossover
-# lies between 64 and 256, see `barrier`)
+# the batch size from which `barrier` materialises each leaf in its own kernel (see `barrier`;
+# a measured crossover of the two layouts on CPU)
 _PER_LEAF_MIN_BATCH = 128
 
 

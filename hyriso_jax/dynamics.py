@@ -44,12 +44,12 @@ def _masses(robot: Robot):
 
 
 def actuator_gains(robot: Robot) -> Float[Array, " n"]:
-    """The diagonal of A: the gain of each configuration variable's actuator group."""
+    """``(n,)``: the diagonal of A (eq. 1), the gain a_g of each configuration variable's actuator group."""
     return robot.gains[np.array(robot.structure.var_group, dtype=int)]
 
 
 def actuator_matrix(robot: Robot) -> Float[Array, "n n"]:
-    """A = diag(a_g(j)), τ = A p."""
+    """``(n, n)``: A = diag(a_g(j)), τ = A p (eq. 1)."""
     return jnp.diag(actuator_gains(robot))
 
 
@@ -64,20 +64,22 @@ def _soft_diagonal(robot: Robot, which: str) -> Float[Array, " n"]:
 
 
 def damping_diagonal(robot: Robot) -> Float[Array, " n"]:
-    """Diagonal of D (non-zero only on the bending variables)."""
+    """``(n,)``: the diagonal of D (non-zero only on the bending variables)."""
     return _soft_diagonal(robot, "damping")
 
 
 def stiffness_diagonal(robot: Robot) -> Float[Array, " n"]:
-    """Diagonal of K (non-zero only on the bending variables; stiffness about θ = 0)."""
+    """``(n,)``: the diagonal of K (non-zero only on the bending variables; stiffness about θ = 0)."""
     return _soft_diagonal(robot, "stiffness")
 
 
 def damping_matrix(robot: Robot) -> Float[Array, "n n"]:
+    """``(n, n)``: D = diag(:func:`damping_diagonal`) of eq. 1."""
     return jnp.diag(damping_diagonal(robot))
 
 
 def stiffness_matrix(robot: Robot) -> Float[Array, "n n"]:
+    """``(n, n)``: K = diag(:func:`stiffness_diagonal`) of eq. 1."""
     return jnp.diag(stiffness_diagonal(robot))
 
 
@@ -183,12 +185,12 @@ def parameter_forces(
 
 
 def mass_matrix(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "n n"]:
-    """M(q), symmetric positive definite."""
+    """``(n, n)``: M(q) of eq. 1, symmetric positive definite."""
     return _u.stack(mass_matrix_unrolled(robot, chain_kinematics(robot, q)), q[0])
 
 
 def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> Float[Array, "n n"]:
-    """C(q, q̇) = Σ m_b J_bᵀ J̇_b, the Christoffel form (Ṁ − 2C skew-symmetric)."""
+    """``(n, n)``: C(q, q̇) = Σ m_b J_bᵀ J̇_b of eq. 1, the Christoffel form (Ṁ − 2C skew-symmetric)."""
     s = robot.structure
     ck = chain_kinematics(robot, q, qd)
     n = s.n_vars
@@ -201,7 +203,7 @@ def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"])
 
 
 def gravity_vector(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " n"]:
-    """G(q) = ∂U_g/∂q = −Σ m_b J_bᵀ g."""
+    """``(n,)``: G(q) = ∂U_g/∂q = −Σ m_b J_bᵀ g of eq. 1."""
     s = robot.structure
     ck = chain_kinematics(robot, q)
     g = robot.gravity
@@ -212,7 +214,8 @@ def gravity_vector(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " n"]:
 
 
 def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]):
-    """``(M, C q̇ + D q̇ + K q + G)`` at (q, q̇): the mass matrix and the bias force."""
+    """``(M, C q̇ + D q̇ + K q + G)`` at (q, q̇), shapes ``(n, n)`` and ``(n,)``: the mass matrix
+    and the bias force of eq. 1 (the unrolled closed-loop code path, stacked)."""
     ck = chain_kinematics(robot, q, qd)
     ql, qdl = _u.unstack(q), _u.unstack(qd)
     return _u.stack(mass_matrix_unrolled(robot, ck), q[0]), _u.stack(bias_unrolled(robot, ck, ql, qdl), q[0])
@@ -221,7 +224,7 @@ def dynamics_terms(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]):
 def inverse_dynamics(
     robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"], a: Float[Array, " n"]
 ) -> Float[Array, " n"]:
-    """M a + C(q, q̇) v + D v + K q + G (physical, unscaled) = W(q, q̇, v, a) φ."""
+    """``(n,)``: M a + C(q, q̇) v + D v + K q + G (eq. 1, physical, unscaled) = W(q, q̇, v, a) φ."""
     return parameter_forces(robot, q, qd, v, a) @ robot.values
 
 
@@ -232,7 +235,8 @@ def forward_dynamics(
     p: Float[Array, " n"],
     force: Float[Array, " 2"] | None = None,
 ) -> Float[Array, " n"]:
-    """q̈ = M⁻¹(A p + Jᵀ F − C q̇ − D q̇ − K q − G), with an optional tip force F."""
+    """``(n,)``: q̈ = M⁻¹(A p + Jᵀ F − C q̇ − D q̇ − K q − G) (eq. 1 solved for q̈), with an
+    optional tip force F ``(2,)``."""
     M, bias = dynamics_terms(robot, q, qd)
     rhs = actuator_gains(robot) * p - bias
     if force is not None:
@@ -244,10 +248,11 @@ _UNROLL_MAX = 12  # up to this size the Cholesky solve is unrolled into scalar a
 
 
 def solve_spd(M: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:
-    """Solve M x = b for a symmetric positive definite M (Cholesky).
+    """``(n,)``: x with M x = b for a symmetric positive definite ``(n, n)`` M (Cholesky).
 
-    Small systems (the mass matrices here) use the unrolled Cholesky of :func:`solve_spd_unrolled`:
-    under ``vmap`` this is one loop over the batch instead of a LAPACK call per member.
+    Systems up to ``_UNROLL_MAX`` (the mass matrices here) use the unrolled Cholesky of
+    :func:`hyriso_jax._unrolled.cholesky_solve`: under ``vmap`` this is one loop over the batch
+    instead of a LAPACK call per member; larger ones ``jax.scipy.linalg.cho_solve``.
     """
     n = M.shape[-1]
     if n > _UNROLL_MAX:

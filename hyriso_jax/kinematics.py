@@ -93,7 +93,7 @@ def link_orientation(robot: Robot, q: Float[Array, " n"], link: int, sigma: floa
 
 
 def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sigmas: Float[Array, " k"]) -> Float[Array, "k 2"]:
-    """Several points at once: ``links`` static, ``sigmas`` an array (leaf) of arc fractions."""
+    """``(k, 2)``: several points at once: ``links`` static, ``sigmas`` an array (leaf) of arc fractions."""
     f = link_frames(robot, q)
     idx = np.asarray(links, dtype=int)
     soft = jnp.asarray(robot.structure.chain_matrices[2][idx], q.dtype)
@@ -103,12 +103,12 @@ def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sig
 
 
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
-    """The task-space tip position X = h(q)."""
+    """``(2,)``: the task-space tip position X = h(q)."""
     return link_frames(robot, q).tip
 
 
 def tip_jacobian(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "2 n"]:
-    """J(q) = ∂h/∂q (forward-mode autodiff, per link; see :func:`chain_kinematics`)."""
+    """``(2, n)``: J(q) = ∂h/∂q (forward-mode autodiff, per link; see :func:`chain_kinematics`)."""
     ck = chain_kinematics(robot, q)
     return _u.stack(point_jacobian(ck, np.ones(robot.structure.n_links)), q[0])
 
@@ -259,7 +259,7 @@ def body_kinematics(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"])
 
 
 def robot_shape(robot: Robot, q: Float[Array, " n"], n_per_link: int = 16) -> Float[Array, "n_links k 2"]:
-    """Points along every link (σ from 0 to 1) for drawing the robot."""
+    """``(n_links, n_per_link, 2)``: points along every link (σ from 0 to 1) for drawing the robot."""
     sig = jnp.linspace(0.0, 1.0, n_per_link, dtype=q.dtype)
     links = tuple(i for i in range(robot.structure.n_links) for _ in range(n_per_link))
     pts = link_points(robot, q, links, jnp.tile(sig, robot.structure.n_links))

@@ -26,7 +26,7 @@ from .robot import Robot, RobotStructure, theta  # noqa: F401  (theta: Θ₂ of 
 
 
 def theta_names(robot: Robot) -> list[str]:
-    """Names of the entries of Θ₂, e.g. ``"m3/a2"``."""
+    """The β names of the entries of Θ₂ (eq. 2), e.g. ``"m3/a2"`` (φ_k / a_g), in the order of :func:`theta`."""
     return list(robot.structure.theta_names)
 
 
@@ -50,7 +50,8 @@ def regressor(
     v: Float[Array, " n"],
     a: Float[Array, " n"],
 ) -> Float[Array, "n beta"]:
-    """Y₂(q, q̇, v, a) with ``Y₂ Θ₂ = M₀ a + C₀(q, q̇) v + D₀ v + K₀ q + G₀`` (eq. 5)."""
+    """``(n, β)``: Y₂(q, q̇, v, a) with ``Y₂ Θ₂ = M₀ a + C₀(q, q̇) v + D₀ v + K₀ q + G₀`` (eq. 5),
+    columns in the order of ``structure.theta_layout``."""
     ck = chain_kinematics(robot, q, qd)
     W = parameter_forces_unrolled(robot, ck, _u.unstack(q), _u.unstack(v), _u.unstack(a))
     return _u.stack(regressor_unrolled(robot.structure, W), q[0])

@@ -4,17 +4,21 @@ robust one) and ``Adams`` (variable-step Adams–Bashforth–Moulton), and for t
 
 ``Tsit5`` is Tsitouras' 5(4) pair, diffrax's tableau, error estimate and dense output, with a
 stage loop laid out for ``jax.vmap``.  ``Adams`` needs two evaluations of the vector field per
-step against Tsit5's six, at about 1.2× the steps on the adaptive circle, but its step sequence
+step against Tsit5's six, at somewhat more steps on the smooth loops, but its step sequence
 is sensitive to rounding (see ``simulation.solver_for``); see its docstring.
 
 The robust law's boundary layer (gain ρ/ε) puts closed-loop eigenvalues at −1e3 … −1e4, so
-explicit solvers are stability-bound (tens of thousands of tiny steps), while diffrax's fully
+explicit solvers are stability-bound (a great many tiny steps), while diffrax's fully
 implicit ones (Kvaerno5 with a Newton root finder) pay for a Jacobian and an LU factorisation
 at every Newton iteration.  ``ESDIRK5`` keeps the implicit stages but needs one Jacobian and one
 small unrolled factorisation per step.  A Rosenbrock method needs one Jacobian and one LU
 factorisation per step and no iterations, but its order relies on an exact, smooth Jacobian;
-across the robust law's switch at ‖Y₂ᵀs‖ = ε it is neither, probably why Rodas4 needs 12 690
-steps at rtol 1e-6 on the robust circle against ESDIRK5's 1 238 (the benchmark's solvers section).
+across the robust law's switch at ‖Y₂ᵀs‖ = ε it is neither, probably why Rodas4 needs many
+times ESDIRK5's steps on the robust loops (the benchmark's solvers section).
+
+Every solver here is a ``diffrax.AbstractAdaptiveSolver``: ``step`` returns
+``(y₁, error estimate, dense info, solver state, result)`` with y₁ and the error estimate of the
+state's pytree structure.
 
 ``Rodas4`` is the 6-stage, order-4, stiffly accurate and L-stable method of Hairer & Wanner
 (Solving ODEs II, 2nd ed., Sec. IV.7, coefficients of their code RODAS), with its embedded
@@ -162,17 +166,15 @@ class Tsit5(diffrax.AbstractAdaptiveSolver):
 
     diffrax's generic Runge–Kutta step combines the stages by a matrix product of a tableau row
     with the stacked stage buffer.  Under ``vmap`` that buffer is (B, 7, n), so every stage
-    copied it into the product's layout: in the vmapped closed loop at B = 1024 those copies,
-    the products and the buffer updates took about a quarter of the kernel time.  Here the stages are a ``lax.fori_loop``
+    copies it into the product's layout, a large share of the vmapped closed loop's kernel time
+    on large batches.  Here the stages are a ``lax.fori_loop``
     with static bounds (a scan, reverse-mode differentiable, the vector field traced once) that
     writes stage i into its buffer slot and forms the next stage's input as an element-wise sum
     of the static slots.  The first stage re-uses f(t₁, y₁) of the previous step (FSAL); on the
     first step or after a jump it is evaluated under a ``lax.cond`` whose predicate is unbatched
     (true if any member of the batch needs it, as in diffrax), so a batch never evaluates the
-    vector field twice per stage.  Against ``diffrax.Tsit5`` on the adaptive circle (6 s,
-    rtol 1e-6, ``batch_metrics``, runs one after the other, 2-core CPU, 2026-12-15): 1.2× faster
-    per sample-step at B = 16 and 64, 1.6–1.7× at B = 256 and 1024; one 24 s ``simulate`` about
-    the same (156 against 161–170 ms); the same steps up to rounding.
+    vector field twice per stage.  It takes the same steps as ``diffrax.Tsit5`` up to rounding;
+    the gain is per step under ``vmap`` (none to speak of on a single solve).
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
@@ -234,13 +236,12 @@ class Adams(diffrax.AbstractAdaptiveSolver):
     (yₙ, yₙ₊₁, fₙ, fₙ₊₁).
 
     Why: on the smooth, non-stiff closed loops the step size is set by accuracy, and a step
-    costs 2 evaluations instead of Tsit5's 6 (adaptive circle, 24 s, rtol 1e-6: 1 770 steps
-    (147 rejected) against Tsit5's 1 489, the trajectory within 2e-6 rad of a DOP853 solve at
-    rtol 1e-11 on the save grid, Tsit5 within 1e-6).  Its stability region is small: not for
-    the stiff robust loop.  Use it with a PI step-size controller (see
-    ``simulation._step_size_controller``).  Its step sequence is sensitive to rounding on the
-    closed loop (see ``simulation.solver_for``; every controller setting tried, I or PI, step
-    ratios of 2, 5 or 10, orders 3 to 5, moved the step count under a 1e-15 change of q(0)).
+    costs 2 evaluations instead of Tsit5's 6, at somewhat more steps and comparable accuracy
+    against a tight reference solve.  Its stability region is small: not for the stiff robust
+    loop.  Use it with a PI step-size controller (see ``simulation._step_size_controller``).
+    Its step sequence is sensitive to rounding on the closed loop (see
+    ``simulation.solver_for``): no step-size controller setting tried made the step count
+    insensitive to a rounding-level change of q(0).
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
@@ -344,14 +345,15 @@ def _second_order_flatten(y):
 
 
 class ESDIRK5(diffrax.AbstractAdaptiveSolver):
-    """Kværnø's ESDIRK 5(4) with a simplified Newton iteration that exploits the closed loop's
-    second-order structure, for the stiff robust loop.
+    """Kværnø's ESDIRK 5(4) (the tableau of ``diffrax.Kvaerno5``) with a simplified Newton
+    iteration that exploits the closed loop's second-order structure, for the stiff robust loop.
 
     * One Jacobian per step (forward differences of the vector field at the step's start, one
       state after the other; only the rows of q̈ and Θ̂̇ are used, since ``∂q̇/∂(q, q̇) = (0, I)``).
     * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
-      once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
+      once per step by the unrolled LU of :func:`hyriso_jax._unrolled.lu_factor` (no LAPACK
+      call, vectorised under ``vmap``).
     * A fixed number of iterations per stage (``lax.fori_loop`` with static bounds, i.e. a scan,
       inside a ``lax.scan`` over the stages): no batched while-loop, reverse-mode differentiable.
       A stage that has not converged by then rejects the step and the controller retries with
@@ -361,9 +363,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
       ‖Δ‖ is already below max(κ/1000, 10·ε_mach/rtol).
     * The default κ = 10 is loose by the usual standards (0.01–0.1): near the robust law's
       switch ‖Y₂ᵀs‖ = ε the Jacobian changes abruptly and the iteration contracts slowly, and a
-      strict κ rejects many good steps (one trajectory of the robust circle, 24 s, rtol 1e-6:
-      3 300 steps at κ = 0.1, 1 800 at κ = 1, 1 240 at κ = 10, each within 4e-7 m of a Dopri8
-      solve at rtol 1e-11; Tsit5 at rtol 1e-6 stays within 3e-9 m).
+      strict κ rejects many good steps: on the robust circle a smaller κ multiplied the step
+      count while every setting stayed about equally close to a tight reference solve.
     * The error estimate ``W⁻¹(y₁ − ŷ₁)`` (``filter_error``) keeps the stiff components from
       inflating it (Hairer & Wanner, Solving ODEs II, Sec. IV.8).
 
@@ -406,10 +407,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         # one Jacobian per step by forward differences, f at y₀ and at y₀ + δᵢeᵢ (cheaper to run
         # and to compile than jacfwd's JVPs; J only sets the Newton iteration's contraction, not
         # the solution it converges to, so it carries no gradient).  The states one after the
-        # other (a scan), not vmapped: circle, 24 s, 2026-12-18, one process per setting, the
-        # robust batch of 16 in lanes (``batch``) compiled and ran 7.7–7.8 s to its first result
-        # instead of 8.7–9.7 s, at 19–20 ms per sample either way; 128 samples in one vmap ran at
-        # 15 instead of 25–28 ms per sample (9 × 128 vmapped states left the caches)
+        # other (a scan), not vmapped: it compiles faster, and under a vmapped batch the N
+        # perturbed copies of every member's state would no longer fit the caches.
         delta = jnp.sqrt(jnp.finfo(dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
         delta = (x0 + delta) - x0  # the step actually taken in floating point
         X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
@@ -433,8 +432,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         rms = lambda v: jnp.sqrt(jnp.mean((jax.lax.stop_gradient(v) / scale) ** 2))  # noqa: E731
         A, P, C = (jnp.asarray(a, dtype) for a in (_KA, _KP, _KC))
         # corrections this small count as converged even if they no longer contract: κ/1000, or
-        # the rounding floor of the dtype at this rtol (as RADAU5's 10·uround/rtol; float32 at
-        # rtol 1e-6 stagnates at about 0.1 in the error norm)
+        # the rounding floor of the dtype at this rtol (as RADAU5's 10·uround/rtol; in float32 at
+        # small rtol the iteration stagnates above κ/1000 for the default κ)
         floor = max(1e-3 * self.kappa, 10 * float(jnp.finfo(dtype).eps) / self.rtol)
 
         def stage(carry, i):
