@@ -37,6 +37,33 @@ def test_sincos_derivatives_of_every_order_match_sin_and_cos(x0):
     np.testing.assert_allclose(np.asarray(c), np.cos(np.linspace(-3, 3, 7)), rtol=1e-14, atol=1e-15)
 
 
+@pytest.mark.parametrize("n", [1, 2, 4, 7])
+def test_unrolled_cholesky_and_lu_solves_match_numpy(n):
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n))
+    spd = A @ A.T + n * np.eye(n)
+    general = np.eye(n) + 0.3 * rng.normal(size=(n, n))  # diagonally dominant enough: no pivoting needed
+    b = rng.normal(size=n)
+    rows = lambda M: [[jnp.asarray(M[i, j]) for j in range(n)] for i in range(n)]  # noqa: E731
+    bl = [jnp.asarray(x) for x in b]
+    x = np.array([float(v) for v in u.cholesky_solve(rows(spd), bl)])
+    np.testing.assert_allclose(x, np.linalg.solve(spd, b), rtol=1e-12, atol=1e-13)
+    x = np.array([float(v) for v in u.lu_solve(u.lu_factor(rows(general)), bl)])
+    np.testing.assert_allclose(x, np.linalg.solve(general, b), rtol=1e-12, atol=1e-13)
+    # structural zeros in an SPD matrix (a diagonal block) are skipped and give the same solution
+    Mz = [[jnp.asarray(spd[i, i]) if i == j else u.ZERO for j in range(n)] for i in range(n)]
+    x = np.array([float(v) for v in u.cholesky_solve(Mz, bl)])
+    np.testing.assert_allclose(x, b / np.diag(spd), rtol=1e-14)
+
+
+def test_dynamics_solve_spd_unrolled_is_the_unrolled_cholesky():
+    from hyriso_jax.dynamics import solve_spd_unrolled
+
+    M = [[jnp.asarray(4.0), jnp.asarray(1.0)], [jnp.asarray(1.0), jnp.asarray(3.0)]]
+    b = [jnp.asarray(1.0), jnp.asarray(2.0)]
+    assert [float(v) for v in solve_spd_unrolled(M, b)] == [float(v) for v in u.cholesky_solve(M, b)]
+
+
 def test_barrier_is_the_identity_and_keeps_structural_zeros():
     a, b = jnp.asarray(1.25), jnp.asarray(-3.0)
     out = u.barrier([[a, u.ZERO], (b,)])
