@@ -26,9 +26,7 @@ def _soft(joint, length, mass, bending_group, joint_group=None, motor_mass=None)
                 motor_mass=motor_mass, joint_group=joint_group, bending_group=bending_group)
 
 
-# The paper's 2R2S robot of Sec. V-A with its true parameters: rigid, rigid, soft, soft;
-# revolute, revolute, fixed, fixed; L = 1 m each; m = [0.3, 0.3, 0.51, 0.51] kg; I = 0.025 kg m²;
-# motor mass 0.1 kg at the R-R joint; m* = 0.25 kg; shared k = 0.03, d = 0.05; A = diag(2, 2, 0.1, 0.1).
+# The paper's 2R2S robot of Sec. V-A with its true parameters (see ``robot.paper_robot``).
 PAPER_2R2S = dict(
     name="paper_2R2S",
     groups={"a1": 2.0, "a2": 0.1},
@@ -43,11 +41,7 @@ PAPER_2R2S = dict(
     ],
 )
 
-# Fig. 1(a): RSRRSS, every joint revolute and actuated (α = 9).  Parameters (our choice, scaled
-# from the paper's robot): rigid links L = 0.8 m, m = 0.3 kg, I = m L²/12; soft links L = 0.6 m,
-# m = 0.3 kg, shared k = 0.03, d = 0.05; motor masses 0.1 kg at every revolute joint but the
-# base; m* = 0.2 kg.  Groups: "motor" (a = 2) for every joint, "bend" (a = 0.1) for every
-# bending variable.
+# Fig. 1(a): RSRRSS, every joint revolute and actuated (α = 9); our parameters (see ``robot.rsrrss_robot``).
 _RSRRSS_I = 0.3 * 0.8**2 / 12
 RSRRSS = dict(
     name="RSRRSS",
@@ -65,10 +59,8 @@ RSRRSS = dict(
     ],
 )
 
-# Fig. 1(b): RRRRSS, four actuated revolute joints, fixed R-S and S-S joints (α = 6).
-# Parameters (our choice): rigid links L = 0.6 m, m = 0.25 kg, I = m L²/12; motor masses 0.1 kg
-# at the three moving R-R joints; soft links L = 0.8 m, m = 0.4 kg, shared k = 0.03, d = 0.05;
-# m* = 0.2 kg.  Groups: "motor" (a = 2), "bend" (a = 0.1).
+# Fig. 1(b): RRRRSS, four actuated revolute joints, fixed R-S and S-S joints (α = 6); our
+# parameters (see ``robot.rrrrss_robot``).
 _RRRRSS_I = 0.25 * 0.6**2 / 12
 RRRRSS = dict(
     name="RRRRSS",
