@@ -17,27 +17,17 @@ plain autodiff definitions.
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float
 
 from . import _unrolled as _u
 from .dynamics import parameter_forces_unrolled
 from .kinematics import chain_kinematics
-from .robot import Robot, RobotStructure
+from .robot import Robot, RobotStructure, theta  # noqa: F401  (theta: Θ₂ of a robot, defined with it)
 
 
 def theta_names(robot: Robot) -> list[str]:
-    """Names of the entries of Θ₂, e.g. ``"m3/a2"``."""
+    """The β names of the entries of Θ₂ (eq. 2), e.g. ``"m3/a2"`` (φ_k / a_g), in the order of :func:`theta`."""
     return list(robot.structure.theta_names)
-
-
-def theta(robot: Robot) -> Float[Array, " beta"]:
-    """Θ₂ of ``robot``'s physical parameters (the map physical → Θ₂; a sampled plant gives its
-    true Θ₂).  Works for a batch of robots (leading axes) too."""
-    s = robot.structure
-    k = np.array([k for k, _ in s.theta_layout], dtype=int)
-    g = np.array([g for _, g in s.theta_layout], dtype=int)
-    return robot.values[..., k] / robot.gains[..., g]
 
 
 def regressor_unrolled(structure: RobotStructure, W: list) -> list:
@@ -60,7 +50,8 @@ def regressor(
     v: Float[Array, " n"],
     a: Float[Array, " n"],
 ) -> Float[Array, "n beta"]:
-    """Y₂(q, q̇, v, a) with ``Y₂ Θ₂ = M₀ a + C₀(q, q̇) v + D₀ v + K₀ q + G₀`` (eq. 5)."""
+    """``(n, β)``: Y₂(q, q̇, v, a) with ``Y₂ Θ₂ = M₀ a + C₀(q, q̇) v + D₀ v + K₀ q + G₀`` (eq. 5),
+    columns in the order of ``structure.theta_layout``."""
     ck = chain_kinematics(robot, q, qd)
     W = parameter_forces_unrolled(robot, ck, _u.unstack(q), _u.unstack(v), _u.unstack(a))
     return _u.stack(regressor_unrolled(robot.structure, W), q[0])

@@ -4,17 +4,21 @@ robust one) and ``Adams`` (variable-step Adams–Bashforth–Moulton), and for t
 
 ``Tsit5`` is Tsitouras' 5(4) pair, diffrax's tableau, error estimate and dense output, with a
 stage loop laid out for ``jax.vmap``.  ``Adams`` needs two evaluations of the vector field per
-step against Tsit5's six, at about 1.2× the steps on the adaptive circle, but its step sequence
+step against Tsit5's six, at somewhat more steps on the smooth loops, but its step sequence
 is sensitive to rounding (see ``simulation.solver_for``); see its docstring.
 
 The robust law's boundary layer (gain ρ/ε) puts closed-loop eigenvalues at −1e3 … −1e4, so
-explicit solvers are stability-bound (tens of thousands of tiny steps), while diffrax's fully
+explicit solvers are stability-bound (a great many tiny steps), while diffrax's fully
 implicit ones (Kvaerno5 with a Newton root finder) pay for a Jacobian and an LU factorisation
 at every Newton iteration.  ``ESDIRK5`` keeps the implicit stages but needs one Jacobian and one
 small unrolled factorisation per step.  A Rosenbrock method needs one Jacobian and one LU
 factorisation per step and no iterations, but its order relies on an exact, smooth Jacobian;
-across the robust law's switch at ‖Y₂ᵀs‖ = ε it is neither, probably why Rodas4 needs 12 690
-steps at rtol 1e-6 on the robust circle against ESDIRK5's 1 238 (the benchmark's solvers section).
+across the robust law's switch at ‖Y₂ᵀs‖ = ε it is neither, probably why Rodas4 needs many
+times ESDIRK5's steps on the robust loops (the benchmark's solvers section).
+
+Every solver here is a ``diffrax.AbstractAdaptiveSolver``: ``step`` returns
+``(y₁, error estimate, dense info, solver state, result)`` with y₁ and the error estimate of the
+state's pytree structure.
 
 ``Rodas4`` is the 6-stage, order-4, stiffly accurate and L-stable method of Hairer & Wanner
 (Solving ODEs II, 2nd ed., Sec. IV.7, coefficients of their code RODAS), with its embedded
@@ -39,6 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
+
+from . import _unrolled as _u
 
 _GAMMA = 0.25
 _A = np.array(
@@ -116,29 +122,30 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
 
 
 
-# Kværnø's ESDIRK 5(4) (BIT 44, 2004; the coefficients as in diffrax's Kvaerno5): 7 stages, the
-# first explicit, all others with the diagonal γ, stiffly accurate (y₁ is the last stage), A- and
-# L-stable; the embedded order-4 solution is stage 6.  Row i of _KA holds a_ij for j < i.
-_KG = 0.26
-_KA = np.zeros((7, 7))
-_KA[1, :1] = [_KG]
-_KA[2, :2] = [0.13, 0.84033320996790809]
-_KA[3, :3] = [0.22371961478320505, 0.47675532319799699, -0.06470895363112615]
-_KA[4, :4] = [0.16648564323248321, 0.10450018841591720, 0.03631482272098715, -0.13090704451073998]
-_KA[5, :5] = [0.13855640231268224, 0, -0.04245337201752043, 0.02446657898003141, 0.61943039072480676]
-_KA[6, :6] = [0.13659751177640291, 0, -0.05496908796538376, -0.04118626728321046, 0.62993304899016403,
-              0.06962479448202728]
-_KC = np.array([0.0, 0.52, 1.230333209967908, 0.8957659843500759, 0.43639360985864756, 1.0, 1.0])
-_KB = _KA[6] + np.eye(7)[6] * _KG  # y₁ = y₀ + h Σ b_j k_j
-_KB_ERR = _KB - (_KA[5] + np.eye(7)[5] * _KG)  # y₁ − (stage 6)
-# stage predictors: the first guess of stage derivative i as a combination of the earlier ones
-_KP = np.zeros((7, 7))
-_KP[1, :1] = [1.0]
-_KP[2, :2] = [-1.366025403784441, 2.3660254037844357]
-_KP[3, :3] = [-0.19650552613122207, 0.8113579546496623, 0.38514757148155954]
-_KP[4, :3] = [0.10375304369958693, 0.937994698066431, -0.04174774176601781]
-_KP[5, :3] = [-0.17281112873898072, 0.6235784481025847, 0.5492326806363959]
-_KP[6, :6] = _KA[5, :6] + np.eye(7)[5, :6] * _KG
+def _kvaerno5_tables():
+    """Kværnø's ESDIRK 5(4) (BIT 44, 2004) from ``diffrax.Kvaerno5.tableau``, as dense arrays.
+
+    7 stages, the first explicit, all others with the diagonal γ, stiffly accurate (y₁ is the
+    last stage), A- and L-stable; the embedded order-4 solution is stage 6.  Returns
+    ``(γ, A, c, b, b_err, P)``: ``A`` (7, 7) holds a_ij for j < i (the strictly lower part; the
+    diagonal γ is applied separately), ``c`` (7,) the stage times, ``b`` (7,) the weights of
+    y₁ = y₀ + h Σ b_j k_j, ``b_err`` (7,) those of y₁ − (stage 6), and ``P`` (7, 7) the stage
+    predictors: row i combines the earlier stage derivatives into the first guess of stage i.
+    """
+    tab = diffrax.Kvaerno5.tableau
+    f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    gamma = float(tab.a_diagonal[1])
+    if not np.all(f64(tab.a_diagonal)[1:] == gamma) or tab.a_diagonal[0] != 0:
+        raise AssertionError("diffrax.Kvaerno5.tableau: expected an ESDIRK (explicit first stage, constant diagonal)")
+    A, P = np.zeros((7, 7)), np.zeros((7, 7))
+    for i, (row, pred) in enumerate(zip(tab.a_lower, tab.a_predictor)):
+        A[i + 1, : len(row)] = f64(row)
+        P[i + 1, : len(pred)] = f64(pred)
+    c = np.concatenate([[0.0], f64(tab.c)])
+    return gamma, A, c, f64(tab.b_sol), f64(tab.b_error), P
+
+
+_KG, _KA, _KC, _KB, _KB_ERR, _KP = _kvaerno5_tables()
 
 
 def _tsit5_tables():
@@ -159,17 +166,15 @@ class Tsit5(diffrax.AbstractAdaptiveSolver):
 
     diffrax's generic Runge–Kutta step combines the stages by a matrix product of a tableau row
     with the stacked stage buffer.  Under ``vmap`` that buffer is (B, 7, n), so every stage
-    copied it into the product's layout: in the vmapped closed loop at B = 1024 those copies,
-    the products and the buffer updates took about a quarter of the kernel time.  Here the stages are a ``lax.fori_loop``
+    copies it into the product's layout, a large share of the vmapped closed loop's kernel time
+    on large batches.  Here the stages are a ``lax.fori_loop``
     with static bounds (a scan, reverse-mode differentiable, the vector field traced once) that
     writes stage i into its buffer slot and forms the next stage's input as an element-wise sum
     of the static slots.  The first stage re-uses f(t₁, y₁) of the previous step (FSAL); on the
     first step or after a jump it is evaluated under a ``lax.cond`` whose predicate is unbatched
     (true if any member of the batch needs it, as in diffrax), so a batch never evaluates the
-    vector field twice per stage.  Against ``diffrax.Tsit5`` on the adaptive circle (6 s,
-    rtol 1e-6, ``batch_metrics``, runs one after the other, 2-core CPU, 2026-12-15): 1.2× faster
-    per sample-step at B = 16 and 64, 1.6–1.7× at B = 256 and 1024; one 24 s ``simulate`` about
-    the same (156 against 161–170 ms); the same steps up to rounding.
+    vector field twice per stage.  It takes the same steps as ``diffrax.Tsit5`` up to rounding;
+    the gain is per step under ``vmap`` (none to speak of on a single solve).
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
@@ -231,13 +236,12 @@ class Adams(diffrax.AbstractAdaptiveSolver):
     (yₙ, yₙ₊₁, fₙ, fₙ₊₁).
 
     Why: on the smooth, non-stiff closed loops the step size is set by accuracy, and a step
-    costs 2 evaluations instead of Tsit5's 6 (adaptive circle, 24 s, rtol 1e-6: 1 770 steps
-    (147 rejected) against Tsit5's 1 489, the trajectory within 2e-6 rad of a DOP853 solve at
-    rtol 1e-11 on the save grid, Tsit5 within 1e-6).  Its stability region is small: not for
-    the stiff robust loop.  Use it with a PI step-size controller (see
-    ``simulation._step_size_controller``).  Its step sequence is sensitive to rounding on the
-    closed loop (see ``simulation.solver_for``; every controller setting tried, I or PI, step
-    ratios of 2, 5 or 10, orders 3 to 5, moved the step count under a 1e-15 change of q(0)).
+    costs 2 evaluations instead of Tsit5's 6, at somewhat more steps and comparable accuracy
+    against a tight reference solve.  Its stability region is small: not for the stiff robust
+    loop.  Use it with a PI step-size controller (see ``simulation._step_size_controller``).
+    Its step sequence is sensitive to rounding on the closed loop (see
+    ``simulation.solver_for``): no step-size controller setting tried made the step count
+    insensitive to a rounding-level change of q(0).
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
@@ -324,40 +328,6 @@ class Adams(diffrax.AbstractAdaptiveSolver):
         return y1, y_error, dense_info, state, diffrax.RESULTS.successful
 
 
-def _lu_unrolled(S):
-    """Doolittle LU without pivoting of a small ``(k, k)`` array, on unrolled scalars
-    (``(L below the diagonal, U above it, 1/U_ii)``); one vectorised op per entry under vmap."""
-    k = S.shape[0]
-    U = [[S[i, j] for j in range(k)] for i in range(k)]
-    L = [[None] * k for _ in range(k)]
-    inv = [None] * k
-    for p in range(k):
-        inv[p] = 1.0 / U[p][p]
-        for i in range(p + 1, k):
-            L[i][p] = U[i][p] * inv[p]
-            for j in range(p + 1, k):
-                U[i][j] = U[i][j] - L[i][p] * U[p][j]
-    return L, U, inv
-
-
-def _lu_solve_unrolled(lu, b):
-    L, U, inv = lu
-    k = len(inv)
-    z = []
-    for i in range(k):
-        zi = b[i]
-        for j in range(i):
-            zi = zi - L[i][j] * z[j]
-        z.append(zi)
-    x = [None] * k
-    for i in reversed(range(k)):
-        xi = z[i]
-        for j in range(i + 1, k):
-            xi = xi - U[i][j] * x[j]
-        x[i] = xi * inv[i]
-    return jnp.stack(x)
-
-
 def _second_order_flatten(y):
     """``(x = [q, q̇, rest], unflatten, n)`` for a state dict with ``d q/dt = q̇``."""
     if not (isinstance(y, dict) and "q" in y and "qd" in y and jnp.shape(y["q"]) == jnp.shape(y["qd"])):
@@ -375,14 +345,15 @@ def _second_order_flatten(y):
 
 
 class ESDIRK5(diffrax.AbstractAdaptiveSolver):
-    """Kværnø's ESDIRK 5(4) with a simplified Newton iteration that exploits the closed loop's
-    second-order structure, for the stiff robust loop.
+    """Kværnø's ESDIRK 5(4) (the tableau of ``diffrax.Kvaerno5``) with a simplified Newton
+    iteration that exploits the closed loop's second-order structure, for the stiff robust loop.
 
     * One Jacobian per step (forward differences of the vector field at the step's start, one
       state after the other; only the rows of q̈ and Θ̂̇ are used, since ``∂q̇/∂(q, q̇) = (0, I)``).
     * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
-      once per step by an unrolled LU (no LAPACK call, vectorised under ``vmap``).
+      once per step by the unrolled LU of :func:`hyriso_jax._unrolled.lu_factor` (no LAPACK
+      call, vectorised under ``vmap``).
     * A fixed number of iterations per stage (``lax.fori_loop`` with static bounds, i.e. a scan,
       inside a ``lax.scan`` over the stages): no batched while-loop, reverse-mode differentiable.
       A stage that has not converged by then rejects the step and the controller retries with
@@ -392,9 +363,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
       ‖Δ‖ is already below max(κ/1000, 10·ε_mach/rtol).
     * The default κ = 10 is loose by the usual standards (0.01–0.1): near the robust law's
       switch ‖Y₂ᵀs‖ = ε the Jacobian changes abruptly and the iteration contracts slowly, and a
-      strict κ rejects many good steps (one trajectory of the robust circle, 24 s, rtol 1e-6:
-      3 300 steps at κ = 0.1, 1 800 at κ = 1, 1 240 at κ = 10, each within 4e-7 m of a Dopri8
-      solve at rtol 1e-11; Tsit5 at rtol 1e-6 stays within 3e-9 m).
+      strict κ rejects many good steps: on the robust circle a smaller κ multiplied the step
+      count while every setting stayed about equally close to a tight reference solve.
     * The error estimate ``W⁻¹(y₁ − ŷ₁)`` (``filter_error``) keeps the stiff components from
       inflating it (Hairer & Wanner, Solving ODEs II, Sec. IV.8).
 
@@ -437,10 +407,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         # one Jacobian per step by forward differences, f at y₀ and at y₀ + δᵢeᵢ (cheaper to run
         # and to compile than jacfwd's JVPs; J only sets the Newton iteration's contraction, not
         # the solution it converges to, so it carries no gradient).  The states one after the
-        # other (a scan), not vmapped: circle, 24 s, 2026-12-18, one process per setting, the
-        # robust batch of 16 in lanes (``batch``) compiled and ran 7.7–7.8 s to its first result
-        # instead of 8.7–9.7 s, at 19–20 ms per sample either way; 128 samples in one vmap ran at
-        # 15 instead of 25–28 ms per sample (9 × 128 vmapped states left the caches)
+        # other (a scan), not vmapped: it compiles faster, and under a vmapped batch the N
+        # perturbed copies of every member's state would no longer fit the caches.
         delta = jnp.sqrt(jnp.finfo(dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
         delta = (x0 + delta) - x0  # the step actually taken in floating point
         X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
@@ -451,11 +419,12 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]
         S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))
-        lu = _lu_unrolled(S)
+        lu = _u.lu_factor([[S[i, j] for j in range(k)] for i in range(k)])
 
         def solve(r):  # W d = r with W = I − hγJ, J = [[0, I, 0], G]
             r_q, r_r = r[:n], r[n:]
-            d_r = _lu_solve_unrolled(lu, r_r + hg * jnp.sum(Gq * r_q, axis=1))
+            rhs = r_r + hg * jnp.sum(Gq * r_q, axis=1)
+            d_r = jnp.stack(_u.lu_solve(lu, [rhs[i] for i in range(k)]))
             return jnp.concatenate([r_q + hg * d_r[:n], d_r])
 
         scale = self.atol + self.rtol * jnp.abs(x0)
@@ -463,8 +432,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         rms = lambda v: jnp.sqrt(jnp.mean((jax.lax.stop_gradient(v) / scale) ** 2))  # noqa: E731
         A, P, C = (jnp.asarray(a, dtype) for a in (_KA, _KP, _KC))
         # corrections this small count as converged even if they no longer contract: κ/1000, or
-        # the rounding floor of the dtype at this rtol (as RADAU5's 10·uround/rtol; float32 at
-        # rtol 1e-6 stagnates at about 0.1 in the error norm)
+        # the rounding floor of the dtype at this rtol (as RADAU5's 10·uround/rtol; in float32 at
+        # small rtol the iteration stagnates above κ/1000 for the default κ)
         floor = max(1e-3 * self.kappa, 10 * float(jnp.finfo(dtype).eps) / self.rtol)
 
         def stage(carry, i):
