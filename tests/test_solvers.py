@@ -13,11 +13,19 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+import hyriso_jax as hj  # noqa: E402
 from hyriso_jax import config as hconfig  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
-from hyriso_jax.simulation import SolverConfig, _step_size_controller, simulate  # noqa: E402
+from hyriso_jax.config import solver_config  # noqa: E402
+from hyriso_jax.simulation import SolverConfig, simulate, step_size_controller  # noqa: E402
 from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Adams, Rodas4, Tsit5  # noqa: E402
 
+
+
+def _named(config, name, **settings):
+    """``config`` with the solver named ``name`` (the TOML names) and ``settings`` changed."""
+    fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if f.name != "solver"}
+    return solver_config(name, **{**fields, **settings})
 
 def _pendulum(t, y, args):
     return jnp.stack([y[1], -jnp.sin(y[0]) + 0.3 * jnp.cos(t)])
@@ -52,17 +60,17 @@ def robust_run():
 @pytest.fixture(scope="module")
 def robust_reference(robust_run):
     rc = robust_run
-    return simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-10, atol=1e-12, max_steps=400_000))
+    return simulate(rc.scenario, _named(rc.solver, "dopri8", rtol=1e-10, atol=1e-12, max_steps=400_000))
 
 
 def test_robust_loop_rodas4_matches_tight_reference(robust_run, robust_reference):
     rc, ref = robust_run, robust_reference
-    tr = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="rodas4"))
+    tr = simulate(rc.scenario, _named(rc.solver, "rodas4"))
     assert int(tr.status) == 0 and int(ref.status) == 0
     dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
     assert dev < 1e-5, dev
     # the point of a stiff solver: far fewer steps than an explicit one
-    ex = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="tsit5"))
+    ex = simulate(rc.scenario, _named(rc.solver, "tsit5"))
     assert int(tr.n_steps) < int(ex.n_steps) / 3
 
 
@@ -141,33 +149,45 @@ def test_esdirk5_needs_a_second_order_state():
 
 def test_robust_loop_esdirk5_matches_tight_reference(robust_run, robust_reference):
     rc, ref = robust_run, robust_reference
-    assert rc.solver.solver == "auto"  # the config's default: ESDIRK5 for the robust controller
+    assert rc.solver.solver is None  # the config leaves it to the controller: ESDIRK5 for the robust law
     tr = simulate(rc.scenario, rc.solver)
     assert int(tr.status) == 0
     dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
     assert dev < 1e-5, dev
-    ex = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="tsit5"))
+    ex = simulate(rc.scenario, _named(rc.solver, "tsit5"))
     assert int(tr.n_steps) < int(ex.n_steps) / 5
 
 
 def test_auto_solver_picks_per_controller_kind():
-    from hyriso_jax.simulation import SolverConfig, _solver
+    from hyriso_jax.controllers import AdaptiveController, ExactController, NominalController, RobustController
+    from hyriso_jax.objective import reverse_mode_solver
+    from hyriso_jax.simulation import resolve_solver
+
+    robot = hj.paper_robot()
+    ctrl = {"robust": RobustController(robot), "adaptive": AdaptiveController(robot), "exact": ExactController(robot),
+            "nominal": NominalController(robot)}
+
+    def _solver(config, kind, reverse_mode=False):
+        if reverse_mode:
+            return reverse_mode_solver(config, hj.Scenario(robot, ctrl[kind], hj.paper_circle(), jnp.zeros(4),
+                                                           jnp.zeros(4), jnp.asarray(1.0)))
+        return resolve_solver(config, ctrl[kind])
 
     auto = SolverConfig()
-    assert auto.solver == "auto"
+    assert auto.solver is None  # left to each controller (default_solver)
     assert isinstance(_solver(auto, "robust"), ESDIRK5)
     for kind in ("adaptive", "exact", "nominal"):
         assert isinstance(_solver(auto, kind), Tsit5)
-    assert isinstance(_solver(SolverConfig(solver="adams"), "adaptive"), Adams)
-    assert isinstance(_solver(SolverConfig(solver="tsit5"), "robust"), Tsit5)  # a named solver is kept
-    assert isinstance(_solver(SolverConfig(solver="diffrax_tsit5"), "adaptive"), diffrax.Tsit5)
+    assert isinstance(_solver(solver_config("adams"), "adaptive"), Adams)
+    assert isinstance(_solver(solver_config("tsit5"), "robust"), Tsit5)  # a named solver is kept
+    assert isinstance(_solver(solver_config("diffrax_tsit5"), "adaptive"), diffrax.Tsit5)
     # a solve differentiated in reverse mode (the tuner) takes diffrax's Tsit5 (see _solver)
     assert isinstance(_solver(auto, "adaptive", reverse_mode=True), diffrax.Tsit5)
-    assert isinstance(_solver(SolverConfig(solver="adams"), "adaptive", reverse_mode=True), Adams)
+    assert isinstance(_solver(solver_config("adams"), "adaptive", reverse_mode=True), Adams)
     assert isinstance(_solver(auto, "robust", reverse_mode=True), ESDIRK5)
-    # a run config that names no solver gets "auto", so a sweep's robust controller is not put
+    # a run config that names no solver leaves it to each controller, so a sweep's robust controller is not put
     # on the explicit solver of its (adaptive) nominal run
-    assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver == "auto"
+    assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver is None
 
 
 def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
@@ -194,7 +214,7 @@ def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
 def _tsit5_solve(solver, w, jump=None, rtol=1e-8, dt0=None, y0=None, t1=10.0):
     """The forced oscillator, time-scaled by w; with ``jump`` its forcing switches sign there."""
     # the closed loop's step-size control (a PI controller for Adams)
-    ctrl = diffrax.ConstantStepSize() if dt0 is not None else _step_size_controller(
+    ctrl = diffrax.ConstantStepSize() if dt0 is not None else step_size_controller(
         SolverConfig(rtol=rtol, atol=rtol * 1e-2), solver, jump)
     y0 = _Y0 if y0 is None else y0
     t0, t1 = (jnp.asarray(v, y0["q"].dtype) for v in (0.0, t1))  # float32 state: float32 times
@@ -275,7 +295,7 @@ def test_adams_integrates_polynomials_of_its_order_exactly_on_variable_steps():
         return {"p": sum(c * t**i for i, c in enumerate(coeffs)) * jnp.ones(1), "s": jnp.sin(3.0 * t) * jnp.ones(1)}
 
     y0 = {"p": jnp.zeros(1), "s": jnp.zeros(1)}
-    controller = _step_size_controller(SolverConfig(rtol=1e-7, atol=1e-9), Adams(), None)  # the closed loop's
+    controller = step_size_controller(SolverConfig(rtol=1e-7, atol=1e-9), Adams(), None)  # the closed loop's
     sol = diffrax.diffeqsolve(diffrax.ODETerm(vf), Adams(), 0.0, 6.0, 1e-3, y0, saveat=diffrax.SaveAt(steps=True),
                               stepsize_controller=controller, max_steps=2000)
     n = int(sol.stats["num_accepted_steps"])
@@ -316,10 +336,10 @@ def test_adams_checks_its_order():
 def test_adaptive_loop_adams_matches_tight_reference():
     # on the adaptive loop (its start-up included) against Dopri8 at rtol 1e-10
     rc = with_horizon(hconfig.load_run("configs/paper/circle_adaptive.toml"), 3.0, 301)
-    tr = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="adams"))
-    ref = simulate(rc.scenario, dataclasses.replace(rc.solver, solver="dopri8", rtol=1e-10, atol=1e-12))
+    tr = simulate(rc.scenario, _named(rc.solver, "adams"))
+    ref = simulate(rc.scenario, _named(rc.solver, "dopri8", rtol=1e-10, atol=1e-12))
     assert int(tr.status) == 0 and int(ref.status) == 0
     dev = np.max(np.linalg.norm(np.asarray(tr.x) - np.asarray(ref.x), axis=1))
     assert dev < 1e-5, dev
-    thd = np.max(np.abs(np.asarray(tr.theta_hat) - np.asarray(ref.theta_hat)))
-    assert thd < 1e-4 * np.max(np.abs(np.asarray(ref.theta_hat))), thd
+    thd = np.max(np.abs(np.asarray(tr.controller_state) - np.asarray(ref.controller_state)))
+    assert thd < 1e-4 * np.max(np.abs(np.asarray(ref.controller_state))), thd

@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax import _unrolled as u  # noqa: E402
-from hyriso_jax.simulation import _state0, vector_field  # noqa: E402
+from hyriso_jax.simulation import initial_state, vector_field  # noqa: E402
 
 
 def test_structural_zeros_fold_and_values_add():
@@ -106,10 +106,10 @@ def test_compiled_closed_loop_evaluates_each_angle_once(B):
     ``sincos`` the vmapped closed loop held 131 sines for 7 distinct angles (4 links, 2 half
     bending angles, the reference's phase)."""
     robot = hj.paper_robot()
-    sc = hj.Scenario(robot, hj.paper_controller("adaptive", robot), hj.paper_circle(),
+    sc = hj.Scenario(robot, hj.AdaptiveController(robot), hj.paper_circle(),
                      jnp.asarray([0.3, 0.4, 0.2, 0.1]), jnp.zeros(4), jnp.asarray(1.0))
     arrays, static = eqx.partition(sc, eqx.is_array)
-    y = jax.tree.map(lambda l: l + 0.01 * jnp.arange(B, dtype=l.dtype).reshape((B,) + (1,) * l.ndim), _state0(sc))
+    y = jax.tree.map(lambda l: l + 0.01 * jnp.arange(B, dtype=l.dtype).reshape((B,) + (1,) * l.ndim), initial_state(sc))
     f = jax.jit(jax.vmap(lambda t, y_: vector_field(t, y_, eqx.combine(arrays, static))))
     text = f.lower(jnp.linspace(0.1, 0.2, B), y).compile().as_text()
     n_sin = len(re.findall(r"\bsine\(", text))
