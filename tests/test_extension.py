@@ -163,3 +163,19 @@ def test_user_controller_gains_tune_by_gradient():
     fd = (float(up) - float(down)) / (2 * h)
     assert np.isfinite(float(loss))
     assert float(g["ks"]) == pytest.approx(fd, rel=1e-4, abs=1e-10)
+
+
+def test_any_diffrax_solver_and_step_size_controller():
+    import diffrax
+
+    sc = eqx.tree_at(lambda s: s.controller, _scenario(), hj.AdaptiveController(hj.paper_robot()))
+    ours = hj.simulate(sc, hj.SolverConfig(n_save=11, rtol=1e-9, atol=1e-11))
+    theirs = hj.simulate(sc, hj.SolverConfig(n_save=11, solver=diffrax.Dopri5(),
+                                             stepsize_controller=diffrax.PIDController(rtol=1e-9, atol=1e-11)))
+    assert int(theirs.status) == 0
+    np.testing.assert_allclose(np.asarray(theirs.q), np.asarray(ours.q), rtol=0, atol=1e-6)
+    assert int(theirs.n_steps) != int(ours.n_steps)  # a different method really ran
+    with pytest.raises(ValueError, match=r"solver\.solver: expected a diffrax\.AbstractSolver"):
+        hj.SolverConfig(solver="tsit5")
+    with pytest.raises(ValueError, match=r"solver\.stepsize_controller"):
+        hj.SolverConfig(stepsize_controller="pid")
