@@ -11,7 +11,7 @@ import pytest
 
 from conftest import N_PAPER_RANDOM, RANDOM_PAPER_PARAMS
 
-sr = pytest.importorskip("sympy_reference")
+import sympy_reference as sr  # noqa: E402  (an import error in the reference must fail, not skip)
 
 PARAM_SETS = {
     "paper": {},
