@@ -4,6 +4,13 @@ repo_name: hyriso_jax
 docs_dir: docs
 strict: true
 
+hooks:
+  - docs/hooks/performance.py
+
+exclude_docs: |
+  hooks/
+  figures/*.py
+
 theme:
   name: material
   features:
@@ -56,6 +63,8 @@ plugins:
             heading_level: 1
 
 nav:
+  - Performance: performance.md
+  - Config reference: config.md
   - API reference:
       - hyriso_jax.robot: api/robot.md
       - hyriso_jax.kinematics: api/kinematics.md
