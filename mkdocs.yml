@@ -53,6 +53,7 @@ plugins:
           options:
             docstring_style: google
             show_source: false
+            show_if_no_docstring: true
             show_root_heading: true
             show_root_full_path: true
             members_order: source
@@ -63,8 +64,15 @@ plugins:
             heading_level: 1
 
 nav:
-  - Performance: performance.md
+  - Getting started: index.md
+  - Modelling conventions: conventions.md
+  - The paper's equations in the code: equations.md
+  - Controllers: controllers.md
   - Config reference: config.md
+  - Sweeps, tuning and solvers: sweeps.md
+  - Performance: performance.md
+  - The reproduction study: study.md
+  - Design decisions: design.md
   - API reference:
       - hyriso_jax.robot: api/robot.md
       - hyriso_jax.kinematics: api/kinematics.md
