@@ -6,6 +6,7 @@ strict: true
 
 hooks:
   - docs/hooks/performance.py
+  - docs/hooks/study.py
 
 exclude_docs: |
   hooks/
