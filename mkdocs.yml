@@ -4,6 +4,14 @@ repo_name: hyriso_jax
 docs_dir: docs
 strict: true
 
+validation:
+  nav:
+    omitted_files: warn
+  links:
+    not_found: warn
+    anchors: warn
+    unrecognized_links: warn
+
 hooks:
   - docs/hooks/performance.py
   - docs/hooks/study.py
