@@ -15,6 +15,7 @@ validation:
 hooks:
   - docs/hooks/performance.py
   - docs/hooks/study.py
+  - docs/hooks/rst_roles.py
 
 exclude_docs: |
   hooks/
