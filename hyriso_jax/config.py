@@ -216,7 +216,6 @@ CONTROLLERS = {
     "exact": (ExactController, {"lam", "ks", "theta0"}),
     "nominal": (NominalController, {"lam", "ks", "theta0"}),
 }
-_GAIN_KEYS = {"lam", "ks", "gamma", "rho", "eps", "theta0", "adaptation_gains"}
 _CONTROLLER_KINDS = {cls: kind for kind, (cls, _) in CONTROLLERS.items()}
 
 

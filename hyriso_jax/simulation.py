@@ -195,8 +195,9 @@ class AbstractRunningCost(eqx.Module):
 
 
 def vector_field(t, y: dict, args) -> dict:
-    """dy/dt of the closed loop on y = {q, qd[, xc][, cost]}; ``args`` is the scenario, or
-    ``(scenario, running_cost)`` to integrate a :class:`AbstractRunningCost` along."""
+    """dy/dt of the closed loop on ``y = {"q", "qd"}``, plus the controller's state ``"xc"`` if it
+    has one and the running costs ``"cost"`` if ``args`` is ``(scenario, running_cost)`` (an
+    :class:`AbstractRunningCost`); otherwise ``args`` is the scenario."""
     sc, cost = args if isinstance(args, tuple) else (args, None)
     lt = loop_terms(t, y, sc)
     dy = {"q": y["qd"], "qd": lt.qdd}

@@ -1,11 +1,12 @@
 """Solvers for the closed loop, as diffrax solvers: ``Tsit5`` (the default of every loop but the
 robust one) and ``Adams`` (variable-step Adams–Bashforth–Moulton), and for the stiff robust loop
-``ESDIRK5`` (its default, see ``simulation.solver_for``) and the Rosenbrock method ``Rodas4``.
+``ESDIRK5`` (its default, :meth:`hyriso_jax.controllers.RobustController.default_solver`) and the
+Rosenbrock method ``Rodas4``.
 
 ``Tsit5`` is Tsitouras' 5(4) pair, diffrax's tableau, error estimate and dense output, with a
 stage loop laid out for ``jax.vmap``.  ``Adams`` needs two evaluations of the vector field per
 step against Tsit5's six, at somewhat more steps on the smooth loops, but its step sequence
-is sensitive to rounding (see ``simulation.solver_for``); see its docstring.
+is sensitive to rounding, which is why it is not the default; see its docstring.
 
 The robust law's boundary layer (gain ρ/ε) puts closed-loop eigenvalues at −1e3 … −1e4, so
 explicit solvers are stability-bound (a great many tiny steps), while diffrax's fully
@@ -240,7 +241,7 @@ class Adams(diffrax.AbstractAdaptiveSolver):
     against a tight reference solve.  Its stability region is small: not for the stiff robust
     loop.  Use it with a PI step-size controller (see ``simulation._step_size_controller``).
     Its step sequence is sensitive to rounding on the closed loop (see
-    ``simulation.solver_for``): no step-size controller setting tried made the step count
+    ``controllers.AbstractController.default_solver``): no step-size controller setting tried made the step count
     insensitive to a rounding-level change of q(0).
     """
 
