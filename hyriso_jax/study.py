@@ -33,6 +33,7 @@ Static switches (eq. 3 feed-forward, disturbance entry) cost one compile each.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Mapping, Sequence
 
@@ -328,8 +329,12 @@ def with_adaptation_gains(ctrl: AdaptiveController, gains) -> AbstractController
 
 
 def with_feedforward(ctrl: AbstractController, on: bool) -> AbstractController:
-    """Ẋ_d in v (True, under which eq. 4 holds) or eq. (3) as printed (False).  Static."""
-    return dataclasses.replace(ctrl, feedforward=bool(on))
+    """Ẋ_d in v (True, under which eq. 4 holds) or eq. (3) as printed (False).  A static field: a
+    copy with the field set (controllers build through ``__init__(robot, ...)``, which
+    ``dataclasses.replace`` would call without the robot)."""
+    new = copy.copy(ctrl)
+    object.__setattr__(new, "feedforward", bool(on))
+    return new
 
 
 def with_gains(ctrl: AbstractController, *, rho=None, eps=None, lam_scale=None, ks_scale=None) -> AbstractController:

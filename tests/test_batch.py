@@ -28,6 +28,7 @@ import pytest  # noqa: E402
 
 import hyriso_jax.batch  # noqa: E402
 import hyriso_jax.config  # noqa: E402
+import hyriso_jax.controllers  # noqa: E402
 import hyriso_jax.runner  # noqa: E402
 import hyriso_jax.sweep  # noqa: E402
 import hyriso_jax.uncertainty  # noqa: E402
@@ -45,8 +46,8 @@ FLOAT_KEYS = ("rms_error", "final_error", "effort", "min_singular_value_J", "t_e
 
 
 def make_cfg(samples=N, chunk=B, seed=None, layout="vmap"):
-    """The sweep of this module: vmapped (``auto`` would run a chunk of 4 in lanes, which the
-    4-device subprocess and ``test_lanes_*`` run)."""
+    """The sweep of this module: vmapped (``auto`` would run a chunk of 4 sequentially, which the
+    4-device subprocess and ``test_sequential_*`` run)."""
     cfg = hyriso_jax.config.load_sweep(SWEEP_TOML, samples=samples, chunk=chunk, seed=seed, layout=layout)
     cfg.run = hyriso_jax.runner.with_horizon(cfg.run, HORIZON, N_SAVE)
     cfg.controllers = {"adaptive": cfg.controllers["adaptive"]}
@@ -58,7 +59,7 @@ def single_solve(cfg, i, model=None, name="adaptive"):
     model = cfg.model if model is None else model
     sc = model.sample_scenario(hyriso_jax.uncertainty.sample_key(cfg.seed, i), cfg.run.scenario)
     sc = eqx.tree_at(lambda s: s.controller, sc, cfg.controllers[name])
-    res = hyriso_jax.runner.execute(hyriso_jax.config.RunConfig(f"sample{i}", sc, cfg.run.solver, "test"))
+    res = hyriso_jax.runner.execute(hyriso_jax.runner.RunConfig(f"sample{i}", sc, cfg.run.solver, "test"))
     return sc, res.metrics
 
 
@@ -206,7 +207,13 @@ def test_sweep_samples_equal_single_solves(cfg, sweep16):
         assert r["adaptive/n_steps"][i] == m["n_steps"]
         np.testing.assert_allclose(r["adaptive/theta_error_norm"][i],
                                    np.linalg.norm(np.asarray(ctrl.theta0) - np.asarray(theta(sc.plant))), rtol=1e-12)
-        assert bool(r["adaptive/bound_holds"][i]) == (r["adaptive/theta_error_norm"][i] <= float(ctrl.rho))
+        # bound (11) is a metric of the robust law only (RobustController.sample_metrics), which
+        # this sweep does not run: checked on the sample's true Θ₂ directly
+        robust = hyriso_jax.controllers.RobustController(sc.plant, theta0=np.asarray(ctrl.theta0))
+        rm = robust.sample_metrics(theta(sc.plant))
+        np.testing.assert_allclose(float(rm["theta_error_norm"]), r["adaptive/theta_error_norm"][i], rtol=1e-12)
+        assert bool(rm["bound_holds"]) == (r["adaptive/theta_error_norm"][i] <= float(robust.rho))
+    assert "adaptive/bound_holds" not in r
     # the samples really are different plants with different outcomes
     assert np.unique(r["adaptive/rms_error"]).size == N
     assert np.all(np.ptp(r["params"][:, 4:], axis=0) > 0)
@@ -297,16 +304,16 @@ def test_sub_batches_equal_one_vmap(cfg, sweep16, monkeypatch):
         hyriso_jax.batch.sharded_vmap(lambda i, ops: i, jnp.arange(8), (), 1, sub_batch=5)
 
 
-def test_lanes_equal_one_vmap_and_do_not_depend_on_the_order(cfg, sweep16):
-    """``layout="lanes"`` (each sample its own solve, one after the other): the per-sample results
+def test_sequential_equal_one_vmap_and_do_not_depend_on_the_order(cfg, sweep16):
+    """``layout="sequential"`` (each sample its own solve, one after the other): the per-sample results
     of the vmapped chunk-4 sweep (to rounding), and a sample's result is the same to the last bit
     wherever it sits in the batch."""
-    def lanes(idx):
+    def sequential(idx):
         res = hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx,
-                                             cfg.run.solver, n_devices=1, layout="lanes")
+                                             cfg.run.solver, n_devices=1, layout="sequential")
         return {k: np.asarray(v) for k, v in hyriso_jax.sweep._flatten(res).items()}
 
-    a, b = lanes(np.arange(4)), lanes(np.array([3, 2, 1, 0]))
+    a, b = sequential(np.arange(4)), sequential(np.array([3, 2, 1, 0]))
     keys = _result_keys(sweep16["r"])
     assert_same_results(a, sweep16["r"], keys, rows_b=slice(0, 4))
     for k in keys:
@@ -314,27 +321,28 @@ def test_lanes_equal_one_vmap_and_do_not_depend_on_the_order(cfg, sweep16):
 
 
 def test_layout_auto_and_bad_layout(cfg):
-    """``auto`` on a CPU: lanes when a controller runs on an implicit solver (the robust loop's
-    ESDIRK5 under ``solver = "auto"``) or the batch is narrower than ``_CPU_SUB_BATCH``, vmap
+    """``auto`` on a CPU: sequential when a controller runs on an implicit solver (the robust
+    loop's ESDIRK5 under ``solver = "auto"``, i.e. ``SolverConfig.solver`` None) or the batch is narrower than ``_CPU_SUB_BATCH``, vmap
     otherwise; an unknown layout is named with the allowed ones before anything is traced."""
     import dataclasses
 
     from hyriso_jax.batch import _CPU_SUB_BATCH as wide, resolve_layout
+    from hyriso_jax.solvers import Rodas4, Tsit5
 
     full = hyriso_jax.config.load_sweep(SWEEP_TOML, chunk=wide)  # adaptive and robust
     solver, adaptive = full.run.solver, {"a": full.controllers["adaptive"]}
-    assert solver.solver == "auto" and full.layout == "auto"
-    assert resolve_layout("auto", full.controllers, solver, wide) == "lanes"
+    assert solver.solver is None and full.layout == "auto"  # "auto": each controller's default solver
+    assert resolve_layout("auto", full.controllers, solver, wide) == "sequential"
     assert resolve_layout("auto", adaptive, solver, wide) == "vmap"
-    assert resolve_layout("auto", adaptive, solver, wide - 1) == "lanes"
-    assert resolve_layout("auto", full.controllers, dataclasses.replace(solver, solver="tsit5"), wide) == "vmap"
-    assert resolve_layout("auto", adaptive, dataclasses.replace(solver, solver="rodas4"), wide) == "lanes"
+    assert resolve_layout("auto", adaptive, solver, wide - 1) == "sequential"
+    assert resolve_layout("auto", full.controllers, dataclasses.replace(solver, solver=Tsit5()), wide) == "vmap"
+    assert resolve_layout("auto", adaptive, dataclasses.replace(solver, solver=Rodas4()), wide) == "sequential"
     assert resolve_layout("vmap", full.controllers, solver, 4) == "vmap"
-    assert resolve_layout("lanes", adaptive, solver, 1024) == "lanes"
-    assert hyriso_jax.sweep.resolved_layout(full) == "lanes"
+    assert resolve_layout("sequential", adaptive, solver, 1024) == "sequential"
+    assert hyriso_jax.sweep.resolved_layout(full) == "sequential"
     full.controllers = adaptive
     assert hyriso_jax.sweep.resolved_layout(full) == "vmap"
-    with pytest.raises(ValueError, match=r"layout: expected one of \['auto', 'vmap', 'lanes'\], got 'rows'"):
+    with pytest.raises(ValueError, match=r"layout: expected one of \['auto', 'vmap', 'sequential'\], got 'rows'"):
         hyriso_jax.batch.batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(4),
                                        cfg.run.solver, layout="rows")
 

@@ -16,7 +16,7 @@ from hyriso_jax.metrics import SCALAR_METRICS  # noqa: E402
 from hyriso_jax.paper import RUN_NAMES, VERDICTS, judge_claims, reproduce  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
-# the disturbed adaptive circle: an adaptive run (so theta_hat is saved) whose compile is shared with
+# the disturbed adaptive circle: an adaptive run (so its controller state Θ̂ is saved) whose compile is shared with
 # the disturbance test of tests/test_closed_loop.py (same structure and solver config)
 RUN_CONFIG = CONFIGS / "circle_adaptive_disturbed.toml"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -59,7 +59,7 @@ def test_run_summary_has_metrics(cli_run):
     assert m["status"] == 0 and m["status_name"] == "success"
     assert m["t_end"] == pytest.approx(1.0)
     assert m["min_obstacle_distance"] == "inf"  # no obstacles: inf written as a string (standard JSON)
-    assert len(m["final_theta_hat"]) == 13
+    assert len(m["final_controller_state"]) == 13
     assert 0 < m["rms_error"] < 0.2
 
 
@@ -67,7 +67,7 @@ def test_run_trajectory_arrays(cli_run):
     _, out = cli_run
     with np.load(out / "trajectory.npz") as z:
         arrays = {k: z[k] for k in z.files}
-    for k in ("t", "q", "qd", "x", "xd", "e", "p", "theta_hat"):
+    for k in ("t", "q", "qd", "x", "xd", "e", "p", "controller_state"):
         assert k in arrays, k
     t = arrays["t"]
     n = t.shape[0]
@@ -75,8 +75,8 @@ def test_run_trajectory_arrays(cli_run):
     assert t[0] == 0.0 and t[-1] == pytest.approx(1.0)
     assert arrays["q"].shape == arrays["qd"].shape == arrays["p"].shape == (n, 4)
     assert arrays["x"].shape == arrays["xd"].shape == arrays["e"].shape == (n, 2)
-    assert arrays["theta_hat"].shape == (n, 13)
-    np.testing.assert_allclose(arrays["theta_hat"][0], 0.05)  # Θ̂(0) = Θ₀
+    assert arrays["controller_state"].shape == (n, 13)
+    np.testing.assert_allclose(arrays["controller_state"][0], 0.05)  # Θ̂(0) = Θ₀
     np.testing.assert_allclose(arrays["e"], arrays["x"] - arrays["xd"], atol=1e-12)
     np.testing.assert_allclose(arrays["q"][0], [-np.pi / 16, -np.pi / 6, np.pi / 5, np.pi / 3])
     w = 0.25 * np.pi
@@ -139,7 +139,7 @@ def test_describe_unknown_robot_exit_2(capsys):
 
 def metric_table(ad=0.010, rb=0.012, ad_dist=0.050, rb_dist=0.013, collided=(True, True, False, False)):
     """Metrics of the eight runs; ``collided`` for lines_adaptive, lines_robust, and their _subtask runs."""
-    key = "rms_error_after_4s"
+    key = "rms_error_after_transient"
     m = {n: {key: 0.01, "collided": False, "min_obstacle_distance": float("inf")} for n in RUN_NAMES}
     m["circle_adaptive"][key], m["circle_robust"][key] = ad, rb
     m["circle_adaptive_disturbed"][key], m["circle_robust_disturbed"][key] = ad_dist, rb_dist

@@ -24,12 +24,12 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
-from hyriso_jax.config import RunConfig, load_run  # noqa: E402
-from hyriso_jax.controllers import make_controller  # noqa: E402
+from hyriso_jax.config import load_run  # noqa: E402
+from hyriso_jax.controllers import AdaptiveController, ExactController  # noqa: E402
 from hyriso_jax.disturbances import StepForce  # noqa: E402
 from hyriso_jax.metrics import run_metrics  # noqa: E402
 from hyriso_jax.references import Circle, paper_circle  # noqa: E402
-from hyriso_jax.runner import execute, with_horizon  # noqa: E402
+from hyriso_jax.runner import RunConfig, execute, with_horizon  # noqa: E402
 from hyriso_jax.simulation import STATUS, Scenario, SolverConfig, simulate  # noqa: E402
 from hyriso_jax.subtasks import JointLimits  # noqa: E402
 
@@ -67,7 +67,7 @@ _obstacle_points = jax.jit(
 
 def scenario_A(**kw):
     """Structure A: exact controller (K_s = 50, Λ = 18) on the paper circle from the paper's q₀."""
-    ctrl = make_controller("exact", ROBOT, lam=kw.pop("lam", LAM), ks=kw.pop("ks", KS))
+    ctrl = ExactController(ROBOT, lam=kw.pop("lam", LAM), ks=kw.pop("ks", KS))
     sc = Scenario(plant=kw.pop("plant", ROBOT), controller=ctrl, reference=kw.pop("reference", paper_circle()),
                   q0=jnp.asarray(kw.pop("q0", Q0)), qd0=jnp.asarray(kw.pop("qd0", np.zeros(4))),
                   t1=jnp.asarray(kw.pop("t1", HORIZON)), limits=LIMITS)
@@ -121,7 +121,7 @@ CFG_B = SolverConfig(rtol=1e-9, atol=1e-11, n_save=601)
 
 
 def _theorem1_run(plant):
-    ctrl = make_controller("adaptive", plant)  # the paper's Λ = 18, K_s = I, Γ = 2.75, Θ₀ = 0.05·1
+    ctrl = AdaptiveController(plant)  # the paper's Λ = 18, K_s = I, Γ = 2.75, Θ₀ = 0.05·1
     sc = Scenario(plant, ctrl, paper_circle(), jnp.asarray(Q0), jnp.zeros(4), jnp.asarray(HORIZON))
     return sc, np_traj(simulate(sc, CFG_B))
 
@@ -132,7 +132,7 @@ def _theorem1_V(sc, tr):
     a = np.asarray(hj.actuator_gains(plant))
     M0 = np.asarray(_mass(plant, jnp.asarray(tr["q"]))) / a[None, :, None]
     s = tr["s"]
-    tt = tr["theta_hat"] - np.asarray(hj.theta(plant))[None]
+    tt = tr["controller_state"] - np.asarray(hj.theta(plant))[None]
     Gi = np.linalg.inv(np.asarray(ctrl.gamma))
     V = 0.5 * (np.einsum("ti,tij,tj->t", s, M0, s) + np.einsum("ti,ij,tj->t", tt, Gi, tt))
     D0 = np.diag(np.asarray(hj.damping_matrix(plant))) / a
@@ -313,7 +313,7 @@ def test_joint_limit_respected_with_subtask(limited):
     assert float(m["joint_limit_violation"]) == 0.0
     assert np.all((a["q"][:, 2] > 0.0) & (a["q"][:, 2] < 1.6))
     # the null-space motion leaves the tracking alone
-    assert float(m["rms_error_after_4s"]) < 1e-6
+    assert float(m["rms_error_after_transient"]) < 1e-6
 
 
 # --- disturbance --------------------------------------------------------------------------------------------
@@ -325,7 +325,7 @@ def test_disturbance_entry_matters_only_after_onset(disturbed):
     t = np.asarray(phys.t)
     before = t < ONSET
     assert before.sum() > 100
-    for k in ("q", "qd", "theta_hat", "x", "p"):
+    for k in ("q", "qd", "controller_state", "x", "p"):
         np.testing.assert_array_equal(np.asarray(getattr(phys, k))[before], np.asarray(getattr(scal, k))[before])
     diff = np.abs(np.asarray(phys.x) - np.asarray(scal.x))
     assert np.max(diff[t >= ONSET + 0.5]) > 1e-3
@@ -378,9 +378,9 @@ def test_metrics_finite_after_early_stop(which, request):
     m = _metrics(tr, sc)
     for k in ("final_error", "min_singular_value_J", "t_end", "joint_limit_violation"):
         assert np.isfinite(float(m[k])), k
-    # these runs end before the 4 s transient window: the after-4-s metrics are undefined (NaN)
+    # these runs end before the 4 s transient window: the after-transient metrics are undefined (NaN)
     assert float(m["t_end"]) < 4.0
-    assert np.isnan(float(m["max_error_after_4s"])) and np.isnan(float(m["rms_error_after_4s"]))
+    assert np.isnan(float(m["max_error_after_transient"])) and np.isnan(float(m["rms_error_after_transient"]))
     valid = np.asarray(tr.valid)
     e = np.linalg.norm(np.asarray(tr.e)[valid], axis=1)
     np.testing.assert_allclose(float(m["final_error"]), e[-1])

@@ -1,5 +1,6 @@
 """Controller building blocks (Sec. III): the damped pseudo-inverse, the robust term (eq. 12), the
-reference signals v and a (eq. 3 with the feed-forward Ẋ_d), and the controller factory."""
+reference signals v and a (eq. 3 with the feed-forward Ẋ_d), the control laws and the controller
+classes' gains and validation."""
 
 import jax
 
@@ -11,16 +12,16 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
+from hyriso_jax.config import CONTROLLERS, ConfigError, run_from_dict  # noqa: E402
 from hyriso_jax.controllers import (  # noqa: E402
-    KINDS,
-    adaptation_input,
-    adaptation_rate,
+    AdaptiveController,
+    ControlInputs,
+    ExactController,
+    NominalController,
+    RobustController,
     damped_pinv,
-    make_controller,
-    paper_controller,
     reference_signals,
     robust_term,
-    theta_estimate,
 )
 from hyriso_jax.references import paper_circle, paper_lines  # noqa: E402
 from hyriso_jax.subtasks import ObstacleAvoidance, null_space_velocity  # noqa: E402
@@ -103,7 +104,7 @@ def test_pinv_damped_is_finite_for_singular_J(J):
 
 # --- robust term (eq. 12) ----------------------------------------------------------------------------
 
-ROBUST = make_controller("robust", ROBOT, lam=12.0, rho=8.0, eps=0.1)
+ROBUST = RobustController(ROBOT, lam=12.0, rho=8.0, eps=0.1)
 BETA = ROBOT.structure.n_theta
 
 
@@ -145,7 +146,7 @@ def test_robust_term_finite_at_zero():
 
 def test_paper_rho_bounds_the_paper_uncertainty():
     """Eq. (11) with the paper's numbers: ‖Θ₀ − Θ₂‖ ≤ 7.576 ≤ ρ = 8."""
-    ctrl = paper_controller("robust", ROBOT)
+    ctrl = RobustController(ROBOT)
     bound = float(np.linalg.norm(np.asarray(ctrl.theta0) - np.asarray(hj.theta(ROBOT))))
     assert 7.57 < bound <= 7.576 <= float(ctrl.rho) == 8.0
 
@@ -173,9 +174,9 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_a_is_time_derivative_of_v_along_trajectory(case):
     """a (one jvp) equals (v(t+h, q+h q̇) − v(t−h, q−h q̇))/(2h).  (v does not depend on the
-    controller kind, which is static: one kind keeps the compile count down.)"""
+    controller class, which is static: one class keeps the compile count down.)"""
     ref, subtasks = CASES[case]
-    ctrl = paper_controller("adaptive", ROBOT)
+    ctrl = AdaptiveController(ROBOT)
     t, q, qd = (jnp.asarray(x) for x in (T + (5.0 if case == "lines" else 0.0), Q0, QD))  # t = 6.3 s on the lines: inside a segment
     rs = signals(ctrl, ROBOT, ref, subtasks, t, q, qd)
     h = 1e-5
@@ -190,7 +191,7 @@ def test_a_is_time_derivative_of_v_along_trajectory(case):
 def test_v_matches_eq3_with_feedforward(case):
     """v = J⁺(Ẋ_d − Λe) + (I − J⁺J)ψ, rebuilt from the model functions and the paper formula."""
     ref, subtasks = CASES[case]
-    ctrl = paper_controller("adaptive", ROBOT)
+    ctrl = AdaptiveController(ROBOT)
     rs = signals(ctrl, ROBOT, ref, subtasks, jnp.asarray(T), jnp.asarray(Q0), jnp.asarray(QD))
     J = np.asarray(_jac(ROBOT, jnp.asarray(Q0)))
     Jp = J.T @ np.linalg.inv(J @ J.T)
@@ -212,8 +213,8 @@ def test_v_matches_eq3_with_feedforward(case):
 def test_feedforward_false_drops_Jpinv_xd_dot():
     ref, subtasks = CASES["circle+obstacle"]
     args = (ROBOT, ref, subtasks, jnp.asarray(T), jnp.asarray(Q0), jnp.asarray(QD))
-    v_ff = np.asarray(signals(paper_controller("adaptive", ROBOT), *args).v)
-    v_lit = np.asarray(signals(paper_controller("adaptive", ROBOT, feedforward=False), *args).v)
+    v_ff = np.asarray(signals(AdaptiveController(ROBOT), *args).v)
+    v_lit = np.asarray(signals(AdaptiveController(ROBOT, feedforward=False), *args).v)
     J = np.asarray(_jac(ROBOT, jnp.asarray(Q0)))
     xd_dot = np.array([1.75 * W * np.cos(W * T), -W * np.sin(W * T)])
     np.testing.assert_allclose(v_ff - v_lit, J.T @ np.linalg.solve(J @ J.T, xd_dot), rtol=1e-10, atol=1e-12)
@@ -223,57 +224,82 @@ def test_reference_signals_report_damping():
     """With a threshold above σ_min(J) the damping is reported as active (μ² > 0)."""
     J = np.asarray(_jac(ROBOT, jnp.asarray(Q0)))
     s = np.linalg.svd(J, compute_uv=False).min()
-    ctrl = paper_controller("adaptive", ROBOT, pinv_threshold=2 * s, pinv_max_damping=0.2)
+    ctrl = AdaptiveController(ROBOT, pinv_threshold=2 * s, pinv_max_damping=0.2)
     rs = signals(ctrl, ROBOT, paper_circle(), (), jnp.asarray(T), jnp.asarray(Q0), jnp.asarray(QD))
     np.testing.assert_allclose(float(rs.sigma_min), s, rtol=1e-10)
-    np.testing.assert_allclose(float(rs.damping), 0.04 * (1 - 0.25), rtol=1e-10)
+    np.testing.assert_allclose(float(rs.pinv_damping), 0.04 * (1 - 0.25), rtol=1e-10)
 
 
 # --- control laws ----------------------------------------------------------------------------------------
 
 
+def _inputs(Y, s):
+    """ControlInputs for the law methods: the regressor Y₂ (``n × β``) as ``[n][β]`` scalars and
+    s as ``n`` scalars (only ``plant``, ``q`` and ``s`` are read by ``estimate``/``state_rate``)."""
+    q = jnp.asarray(Q0)
+    Yl = [[Y[j, k] for k in range(BETA)] for j in range(4)]
+    inputs = ControlInputs(jnp.asarray(T), ROBOT, [q[j] for j in range(4)], None, None, None, [s[j] for j in range(4)])
+    return inputs, Yl
+
+
 def test_theta_estimate_and_adaptation_rate_per_kind():
+    """Θ̂ of eq. (6) per law (``estimate``) and the adaptive law's state rate (``state_rate``,
+    eq. 8); the laws without a state have none."""
     rng = np.random.default_rng(4)
     Y = jnp.asarray(rng.normal(size=(4, BETA)))
     s = jnp.asarray(rng.normal(size=4))
+    inputs, Yl = _inputs(Y, s)
     th_true = hj.theta(ROBOT)
     th_state = jnp.asarray(rng.normal(size=BETA))
-    ad = paper_controller("adaptive", ROBOT)
-    np.testing.assert_array_equal(np.asarray(theta_estimate(ad, th_true, th_state, Y.T @ s)), np.asarray(th_state))
-    ex = paper_controller("exact", ROBOT)
-    np.testing.assert_array_equal(np.asarray(theta_estimate(ex, th_true, None, Y.T @ s)), np.asarray(th_true))
-    nom = paper_controller("nominal", ROBOT)
-    np.testing.assert_array_equal(np.asarray(theta_estimate(nom, th_true, None, Y.T @ s)), np.full(BETA, 0.05))
-    rb = paper_controller("robust", ROBOT)
+    ad = AdaptiveController(ROBOT)
+    np.testing.assert_array_equal(np.asarray(ad.estimate(inputs, Yl, th_state)), np.asarray(th_state))
+    np.testing.assert_array_equal(np.asarray(ad.initial_state(ROBOT)), np.full(BETA, 0.05))  # Θ̂(0) = Θ₀
+    ex = ExactController(ROBOT)
+    np.testing.assert_array_equal(np.asarray(ex.estimate(inputs, Yl, None)), np.asarray(th_true))
+    nom = NominalController(ROBOT)
+    np.testing.assert_array_equal(np.asarray(nom.estimate(inputs, Yl, None)), np.full(BETA, 0.05))
+    rb = RobustController(ROBOT)
     w = np.asarray(Y).T @ np.asarray(s)
     u = -8.0 * w / np.linalg.norm(w) if np.linalg.norm(w) > 0.1 else -80.0 * w
-    np.testing.assert_allclose(np.asarray(theta_estimate(rb, th_true, None, Y.T @ s)), 0.05 + u, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(rb.estimate(inputs, Yl, None)), 0.05 + u, rtol=1e-12)
+    for c in (ex, nom, rb):
+        assert c.initial_state(ROBOT) is None and c.state_rate(inputs, Yl, None) is None
     # eq. (8): Θ̂̇ = −Γ Y₂ᵀ s, Γ = 2.75 I; the variant with Â: −Γ Y₂ᵀ Â s
-    np.testing.assert_allclose(np.asarray(adaptation_rate(ad, Y.T @ adaptation_input(ad, s))), -2.75 * w, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(ad.state_rate(inputs, Yl, th_state)), -2.75 * w, rtol=1e-12)
     gains = np.array([2.0, 2.0, 0.1, 0.1])
-    ad_hat = paper_controller("adaptive", ROBOT, adaptation_gains=gains)
-    np.testing.assert_allclose(np.asarray(adaptation_rate(ad_hat, Y.T @ adaptation_input(ad_hat, s))),
+    ad_hat = AdaptiveController(ROBOT, adaptation_gains=gains)
+    np.testing.assert_allclose(np.asarray(ad_hat.state_rate(inputs, Yl, th_state)),
                                -2.75 * np.asarray(Y).T @ (gains * np.asarray(s)), rtol=1e-12)
 
 
-# --- factory -----------------------------------------------------------------------------------------------
+# --- gains and validation ------------------------------------------------------------------------------------
 
 
 def test_paper_controller_gains():
-    """Sec. V-A: Λ = 18I (adaptive) / 12I (robust), K_s = I, Γ = 2.75, ρ = 8, ε = 0.1, Θ₀ = 0.05·1."""
-    ad, rb = paper_controller("adaptive", ROBOT), paper_controller("robust", ROBOT)
+    """Sec. V-A: Λ = 18I (adaptive) / 12I (robust), K_s = I, Γ = 2.75, ρ = 8, ε = 0.1, Θ₀ = 0.05·1
+    (the classes' defaults).  Each law carries only its own gains: Γ (and Â) the adaptive one,
+    ρ and ε the robust one."""
+    ad, rb = AdaptiveController(ROBOT), RobustController(ROBOT)
     np.testing.assert_array_equal(np.asarray(ad.lam), 18.0 * np.eye(2))
     np.testing.assert_array_equal(np.asarray(rb.lam), 12.0 * np.eye(2))
     for c in (ad, rb):
         np.testing.assert_array_equal(np.asarray(c.ks), np.ones(4))
-        np.testing.assert_array_equal(np.asarray(c.gamma), 2.75 * np.eye(BETA))
         np.testing.assert_array_equal(np.asarray(c.theta0), np.full(BETA, 0.05))
-        assert float(c.rho) == 8.0 and float(c.eps) == 0.1
         assert c.feedforward is True
+    np.testing.assert_array_equal(np.asarray(ad.gamma), 2.75 * np.eye(BETA))
+    assert ad.adaptation_gains is None
+    assert float(rb.rho) == 8.0 and float(rb.eps) == 0.1
+    assert not hasattr(ad, "rho") and not hasattr(ad, "eps") and not hasattr(rb, "gamma")
+    for cls in (ExactController, NominalController):
+        c = cls(ROBOT)
+        np.testing.assert_array_equal(np.asarray(c.lam), 18.0 * np.eye(2))
+        np.testing.assert_array_equal(np.asarray(c.ks), np.ones(4))
+        np.testing.assert_array_equal(np.asarray(c.theta0), np.full(BETA, 0.05))
+        assert not any(hasattr(c, k) for k in ("gamma", "rho", "eps", "adaptation_gains"))
 
 
 def test_make_controller_accepts_vectors_and_matrices():
-    c = make_controller("adaptive", ROBOT, lam=[3.0, 4.0], ks=[1.0, 2.0, 3.0, 4.0], gamma=np.full(BETA, 0.5))
+    c = AdaptiveController(ROBOT, lam=[3.0, 4.0], ks=[1.0, 2.0, 3.0, 4.0], gamma=np.full(BETA, 0.5))
     np.testing.assert_array_equal(np.asarray(c.lam), np.diag([3.0, 4.0]))
     np.testing.assert_array_equal(np.asarray(c.ks), [1.0, 2.0, 3.0, 4.0])
     np.testing.assert_array_equal(np.asarray(c.gamma), 0.5 * np.eye(BETA))
@@ -282,26 +308,37 @@ def test_make_controller_accepts_vectors_and_matrices():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(kind="pid"), r"controller\.kind: unknown 'pid'"),
         (dict(lam=-1.0), r"controller\.lam: must be positive"),
         (dict(lam=[[1.0, 0.0], [0.0, -2.0]]), r"controller\.lam: must be positive"),
         (dict(ks=-0.5), r"controller\.ks: must be positive"),
         (dict(ks=[1.0, 1.0, 0.0, 1.0]), r"controller\.ks: must be positive"),
+        (dict(ks=[1.0, 1.0]), r"controller\.ks: expected a scalar or 4 numbers \(diagonal\)"),
         (dict(gamma=-2.75), r"controller\.gamma: must be positive"),
-        (dict(eps=0.0), r"controller\.eps: must be positive"),
-        (dict(rho=-8.0), r"controller\.rho: must be >= 0"),
+        (dict(kind="robust", eps=0.0), r"controller\.eps: expected a number > 0"),
+        (dict(kind="robust", rho=-8.0), r"controller\.rho: expected a number >= 0"),
+        (dict(kind="robust", rho=float("nan")), r"controller\.rho: must be finite"),
+        (dict(lam=float("inf")), r"controller\.lam: must be finite"),
         (dict(pinv_threshold=-1e-3), r"pinv_threshold"),
         (dict(lam=[1.0, 2.0, 3.0]), r"lam: expected a scalar, a \(2,\) diagonal or a \(2, 2\) matrix"),
     ],
 )
 def test_make_controller_errors(kwargs, match):
-    kind = kwargs.pop("kind", "adaptive")
+    cls = CONTROLLERS[kwargs.pop("kind", "adaptive")][0]
     with pytest.raises(ValueError, match=match):
-        make_controller(kind, ROBOT, **kwargs)
+        cls(ROBOT, **kwargs)
+
+
+def _run_table(controller):
+    return dict(robot="paper_2R2S", horizon=1.0, q0=Q0.tolist(), reference=dict(kind="paper_circle"),
+                controller=controller)
 
 
 def test_unknown_kind_lists_allowed_kinds():
-    with pytest.raises(ValueError) as exc:
-        make_controller("sliding", ROBOT)
-    for k in KINDS:
+    """The controller kinds are a TOML notion now (``config.CONTROLLERS``): an unknown kind is
+    refused there, naming the field and every allowed kind."""
+    with pytest.raises(ConfigError, match=r"controller\.kind: unknown controller 'sliding'") as exc:
+        run_from_dict(_run_table(dict(kind="sliding")))
+    for k in CONTROLLERS:
         assert k in str(exc.value)
+    for k, (cls, _) in CONTROLLERS.items():
+        assert isinstance(run_from_dict(_run_table(dict(kind=k))).scenario.controller, cls)

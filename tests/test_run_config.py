@@ -10,7 +10,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from hyriso_jax.config import ConfigError, load_run  # noqa: E402
+from hyriso_jax.config import CONTROLLERS, ConfigError, controller_kind, load_run  # noqa: E402
+from hyriso_jax.controllers import AdaptiveController, RobustController  # noqa: E402
 from hyriso_jax.references import Circle, Waypoints  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
 from hyriso_jax.subtasks import ObstacleAvoidance  # noqa: E402
@@ -97,12 +98,19 @@ def test_paper_run_loads_with_paper_numbers(path):
     name = path.stem
     assert rc.name == name
     kind = "robust" if "robust" in name else "adaptive"
-    assert sc.controller.kind == kind
+    assert controller_kind(sc.controller) == kind and isinstance(sc.controller, CONTROLLERS[kind][0])
     # Sec. V-A: Λ = 18I (adaptive) / 12I (robust), K_s = I, Γ = 2.75, ρ = 8, ε = 0.1, Θ₀ = 0.05·1, q(0)
+    # (the files list every gain; each law keeps its own: Γ the adaptive one, ρ and ε the robust one)
     np.testing.assert_array_equal(np.asarray(sc.controller.lam), (18.0 if kind == "adaptive" else 12.0) * np.eye(2))
     np.testing.assert_array_equal(np.asarray(sc.controller.ks), np.ones(4))
-    np.testing.assert_array_equal(np.asarray(sc.controller.gamma), 2.75 * np.eye(13))
-    assert float(sc.controller.rho) == 8.0 and float(sc.controller.eps) == 0.1
+    if kind == "adaptive":
+        assert isinstance(sc.controller, AdaptiveController)
+        np.testing.assert_array_equal(np.asarray(sc.controller.gamma), 2.75 * np.eye(13))
+        assert not hasattr(sc.controller, "rho") and not hasattr(sc.controller, "eps")
+    else:
+        assert isinstance(sc.controller, RobustController)
+        assert float(sc.controller.rho) == 8.0 and float(sc.controller.eps) == 0.1
+        assert not hasattr(sc.controller, "gamma")
     np.testing.assert_array_equal(np.asarray(sc.controller.theta0), np.full(13, 0.05))
     np.testing.assert_allclose(np.asarray(sc.q0), Q0, rtol=1e-15)
     np.testing.assert_array_equal(np.asarray(sc.qd0), np.zeros(4))
@@ -147,7 +155,7 @@ def test_full_variant_loads(tmp_path):
     """The writer produces valid files (so the error tests below fail for their one reason)."""
     rc = load_run(write(tmp_path, lines_run()))
     assert rc.name == "variant" and len(rc.scenario.subtasks) == 1
-    assert load_run(write(tmp_path, circle_run(), "c.toml")).scenario.controller.kind == "adaptive"
+    assert controller_kind(load_run(write(tmp_path, circle_run(), "c.toml")).scenario.controller) == "adaptive"
 
 
 def test_unknown_controller_kind(tmp_path):
@@ -157,12 +165,33 @@ def test_unknown_controller_kind(tmp_path):
     assert "controller.kind" in msg and "'pid'" in msg and "adaptive" in msg and "robust" in msg
 
 
-@pytest.mark.parametrize("field, value", [("lam", -1.0), ("ks", 0.0), ("gamma", -2.75), ("eps", -0.1), ("rho", -8.0)])
-def test_negative_gain(tmp_path, field, value):
+@pytest.mark.parametrize("kind", ["adaptive", "robust"])
+@pytest.mark.parametrize("field, value, why", [("lam", -1.0, "must be > 0"), ("ks", 0.0, "must be > 0"),
+                                               ("gamma", -2.75, "must be > 0"), ("eps", -0.1, "must be > 0"),
+                                               ("rho", -8.0, "expected a finite number >= 0")])
+def test_negative_gain(tmp_path, kind, field, value, why):
+    """Every gain of the paper's list is validated, also one the controller kind does not use."""
     d = circle_run()
+    d["controller"]["kind"] = kind
     d["controller"][field] = value
     msg = load_error(tmp_path, d)
-    assert f"controller.{field}" in msg and "must be" in msg
+    assert f"controller.{field}" in msg and why in msg
+
+
+def test_unused_paper_gains_are_ignored_but_adaptation_gains_are_not(tmp_path):
+    """gamma on a robust controller and rho/eps on an adaptive one are accepted (the paper's
+    files list them all) and ignored; adaptation_gains on a non-adaptive controller is an error."""
+    d = circle_run()
+    d["controller"]["kind"] = "robust"
+    ctrl = load_run(write(tmp_path, d, "robust.toml")).scenario.controller
+    assert isinstance(ctrl, RobustController) and not hasattr(ctrl, "gamma")
+    assert float(ctrl.rho) == 8.0 and float(ctrl.eps) == 0.1
+    d["controller"]["adaptation_gains"] = [2.0, 2.0, 0.1, 0.1]
+    msg = load_error(tmp_path, d)
+    assert "controller.adaptation_gains" in msg and "only the adaptive controller" in msg
+    d["controller"]["kind"] = "adaptive"
+    ctrl = load_run(write(tmp_path, d, "adaptive.toml")).scenario.controller
+    np.testing.assert_array_equal(np.asarray(ctrl.adaptation_gains), [2.0, 2.0, 0.1, 0.1])
 
 
 def test_negative_gain_vector_entry(tmp_path):
@@ -248,10 +277,11 @@ def test_missing_required_section(tmp_path):
     assert "missing required key(s) ['controller']" in load_error(tmp_path, d)
 
 
-def test_non_positive_horizon(tmp_path):
+@pytest.mark.parametrize("horizon", [0.0, -1.0, "inf"])
+def test_non_positive_horizon(tmp_path, horizon):
     d = circle_run()
-    d["horizon"] = 0.0
-    assert "horizon: must be > 0" in load_error(tmp_path, d)
+    d["horizon"] = horizon
+    assert "horizon: expected a finite number > 0" in load_error(tmp_path, d)
 
 
 def test_unknown_robot(tmp_path):
@@ -284,7 +314,7 @@ def test_base_is_merged_key_by_key(tmp_path):
     sc = load_run(path).scenario
     np.testing.assert_array_equal(np.asarray(sc.obstacles.R), [0.9, 0.9])
     np.testing.assert_array_equal(np.asarray(sc.obstacles.r), [0.3, 0.3])  # kept from the base
-    assert sc.controller.kind == "robust" and len(sc.subtasks) == 1
+    assert isinstance(sc.controller, RobustController) and len(sc.subtasks) == 1
 
 
 def test_missing_file(tmp_path):
@@ -343,4 +373,4 @@ def test_nested_base_resolved_relative_to_its_own_file(tmp_path):
     path.write_text(f'base = "{(CONFIGS / "circle_adaptive.toml").as_posix()}"\nname = "nested"\nhorizon = 5.0\n')
     rc = load_run(path)
     assert rc.name == "nested" and float(rc.scenario.t1) == 5.0
-    assert rc.scenario.controller.kind == "adaptive" and isinstance(rc.scenario.reference, Circle)
+    assert isinstance(rc.scenario.controller, AdaptiveController) and isinstance(rc.scenario.reference, Circle)

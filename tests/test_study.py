@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from hyriso_jax import study  # noqa: E402
+from hyriso_jax.config import controller_kind  # noqa: E402
 from hyriso_jax.dynamics import actuator_gains  # noqa: E402
 from hyriso_jax.paper import VERDICTS, judge_claims, load_paper_runs  # noqa: E402
 from hyriso_jax.runner import with_horizon  # noqa: E402
@@ -214,9 +215,11 @@ def differ(a, b, tol=1e-6):
 def test_study_controllers_are_the_configured_ones(runs, circle):
     for kind, name in (("adaptive", "circle_adaptive"), ("robust", "circle_robust")):
         mine, cfg = circle["ctrls"][kind], runs[name].scenario.controller
-        for f in ("lam", "ks", "gamma", "rho", "eps", "theta0"):
+        own = ("gamma",) if kind == "adaptive" else ("rho", "eps")  # each law has only its own gains
+        for f in ("lam", "ks", *own, "theta0"):
             np.testing.assert_array_equal(getattr(mine, f), getattr(cfg, f), err_msg=f"{kind}.{f}")
-        assert mine.feedforward == cfg.feedforward and mine.kind == cfg.kind
+        assert mine.feedforward == cfg.feedforward and type(mine) is type(cfg)
+        assert controller_kind(mine) == controller_kind(cfg) == kind
     assert np.all(np.asarray(circle["ctrls"]["adaptive"].adaptation_gains) == 1.0)
 
 
@@ -256,7 +259,7 @@ def test_adaptation_law_switch(runs, circle):
     differ(sim(with_ctrl(circle["sc"], ahat), runs["circle_adaptive"]), circle["traj"]["adaptive"])
     # the default Â = 1 is eq. (8) as printed: the configured controller (adaptation_gains None)
     printed = sim(runs["circle_adaptive"].scenario, runs["circle_adaptive"])
-    np.testing.assert_allclose(np.asarray(circle["traj"]["adaptive"].theta_hat), np.asarray(printed.theta_hat), atol=1e-7)
+    np.testing.assert_allclose(np.asarray(circle["traj"]["adaptive"].controller_state), np.asarray(printed.controller_state), atol=1e-7)
 
 
 @pytest.mark.parametrize("kind,kw", [("adaptive", {"lam_scale": 2.0}), ("adaptive", {"ks_scale": 0.5}),

@@ -15,6 +15,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import contextlib  # noqa: E402
+import dataclasses  # noqa: E402
 import io  # noqa: E402
 import json  # noqa: E402
 import re  # noqa: E402
@@ -149,7 +150,8 @@ def test_sweep_in_which_every_sample_fails_still_reports(tmp_path):
     cfg = make_cfg(samples=B)
     plant = cfg.run.scenario.plant
     k = plant.structure.group_names.index("a2")
-    cfg.run.scenario = eqx.tree_at(lambda s: s.plant.gains, cfg.run.scenario, plant.gains.at[k].set(-plant.gains[k]))
+    sc = eqx.tree_at(lambda s: s.plant.gains, cfg.run.scenario, plant.gains.at[k].set(-plant.gains[k]))
+    cfg.run = dataclasses.replace(cfg.run, scenario=sc)  # RunConfig is frozen
     d = tmp_path / "all_failed"
     summary = run_sweep(cfg, d, progress=False)
     r = load_results(d)
@@ -267,47 +269,104 @@ def test_changed_python_level_config_refused(tmp_path):
 
 
 def test_changed_meaning_of_auto_solver_refused(tmp_path, monkeypatch):
-    """The results depend on the solver "auto" resolves to, so a library whose choice for a
-    controller changed must not resume an old folder; a named solver is hashed by its name."""
-    import dataclasses
+    """The results depend on the solver "auto" (``SolverConfig.solver`` None) resolves to, the
+    controller's ``default_solver``, so a library whose choice for a controller changed must not
+    resume an old folder; a solver given explicitly is hashed as given."""
+    import diffrax
 
-    import hyriso_jax.simulation as sim
+    from hyriso_jax.controllers import AdaptiveController
+    from hyriso_jax.solvers import Tsit5
 
     d, d_named = tmp_path / "auto", tmp_path / "named"
     cfg = make_cfg()
-    assert cfg.run.solver.solver == "auto"
+    assert cfg.run.solver.solver is None
     named = make_cfg()
-    named.run.solver = dataclasses.replace(named.run.solver, solver="tsit5")
+    named.run = dataclasses.replace(named.run, solver=dataclasses.replace(named.run.solver, solver=Tsit5()))
+    assert named.run.solver == hyriso_jax.config.solver_config("tsit5", **{
+        f.name: getattr(cfg.run.solver, f.name) for f in dataclasses.fields(cfg.run.solver) if f.name != "solver"})
     run_sweep(cfg, d, progress=False, max_chunks=0)
     run_sweep(named, d_named, progress=False, max_chunks=0)
     assert json.loads((d / "manifest.json").read_text())["solvers"] == {"adaptive": "tsit5"}
-    original = sim.solver_for
-    monkeypatch.setattr(sim, "solver_for", lambda name, kind: "dopri5" if name == "auto" else original(name, kind))
+    assert json.loads((d_named / "manifest.json").read_text())["solvers"] == {"adaptive": "tsit5"}
+    monkeypatch.setattr(AdaptiveController, "default_solver", lambda self, rtol, atol: diffrax.Dopri5())
+    assert hyriso_jax.sweep.resolved_solvers(make_cfg()) == {"adaptive": "dopri5"}
     with pytest.raises(SweepError, match="different sweep"):
         run_sweep(make_cfg(), d, progress=False, max_chunks=0)
     assert run_sweep(named, d_named, progress=False, max_chunks=0)["complete"] is False  # accepted
 
 
 def test_layout_in_the_fingerprint(tmp_path):
-    """Lanes and vmap agree only to rounding, so a folder begun in one layout refuses the other;
-    ``auto`` and the layout it stands for are the same sweep; a folder from before layouts
-    (vmap, no layout in its manifest) is refused in lanes with the hint to resume it in vmap."""
+    """Sequential and vmap agree only to rounding, so a folder begun in one layout refuses the
+    other; ``auto`` and the layout it stands for are the same sweep.  A folder from before
+    layouts (an older manifest version, vmap, no layout in its manifest) is refused in the
+    sequential layout as a different sweep, and in vmap with the hint to resume it with
+    ``--upgrade`` (this version cannot recompute an older fingerprint)."""
     cfg = lambda layout: _with_layout(make_cfg(), layout)  # noqa: E731
     d = tmp_path / "out"
     run_sweep(cfg("auto"), d, progress=False, max_chunks=0)
-    assert json.loads((d / "manifest.json").read_text())["layout"] == "lanes"  # chunk 4 on a CPU
-    assert run_sweep(cfg("lanes"), d, progress=False, max_chunks=0)["complete"] is False  # the same sweep
+    assert json.loads((d / "manifest.json").read_text())["layout"] == "sequential"  # chunk 4 on a CPU
+    assert run_sweep(cfg("sequential"), d, progress=False, max_chunks=0)["complete"] is False  # the same sweep
     with pytest.raises(SweepError, match="different sweep") as exc:
         run_sweep(cfg("vmap"), d, progress=False, max_chunks=0)
-    assert "--layout vmap" not in str(exc.value)
+    assert "--upgrade" not in str(exc.value)
     old = tmp_path / "old"
     run_sweep(cfg("vmap"), old, progress=False, max_chunks=0)
     man = json.loads((old / "manifest.json").read_text())
     del man["layout"]  # as written before layouts existed
+    man["version"], man["fingerprint"] = 2, "0" * 64  # by an earlier version
     (old / "manifest.json").write_text(json.dumps(man))
-    with pytest.raises(SweepError, match="--layout vmap resumes it"):
+    with pytest.raises(SweepError, match="different sweep"):
         run_sweep(cfg("auto"), old, progress=False, max_chunks=0)
-    assert run_sweep(cfg("vmap"), old, progress=False, max_chunks=0)["complete"] is False
+    with pytest.raises(SweepError, match="--upgrade"):
+        run_sweep(cfg("vmap"), old, progress=False, max_chunks=0)
+    assert run_sweep(cfg("vmap"), old, progress=False, max_chunks=0, upgrade=True)["complete"] is False
+    assert run_sweep(cfg("vmap"), old, progress=False, max_chunks=0)["complete"] is False  # re-stamped
+
+
+def test_older_manifest_version_needs_upgrade_and_old_names_are_read(full, tmp_path):
+    """MANIFEST_VERSION 3: a folder begun by an earlier version whose manifest records the same
+    sweep (its layout under the old name "lanes" too) is refused with the hint to use
+    ``--upgrade``, and resumed with it; a record that differs is a different sweep.  Chunk files
+    with the metric names of before version 3 load under today's names."""
+    assert hyriso_jax.sweep.MANIFEST_VERSION == 3
+    d = tmp_path / "v2"
+    run_sweep(make_cfg(), d, progress=False, max_chunks=0)  # auto: sequential on a CPU
+    man = json.loads((d / "manifest.json").read_text())
+    assert man["version"] == 3 and man["layout"] == "sequential"
+    old = dict(man, version=2, fingerprint="0" * 64, layout="lanes")
+    (d / "manifest.json").write_text(json.dumps(old))
+    with pytest.raises(SweepError, match="--upgrade") as exc:
+        run_sweep(make_cfg(), d, progress=False, max_chunks=0)
+    assert "manifest version 2" in str(exc.value)
+    with pytest.raises(SweepError, match="different sweep"):
+        run_sweep(make_cfg(seed=1), d, progress=False, max_chunks=0, upgrade=True)
+    assert json.loads((d / "manifest.json").read_text()) == old  # untouched by the refusals
+    assert run_sweep(make_cfg(), d, progress=False, max_chunks=0, upgrade=True)["complete"] is False
+    new = json.loads((d / "manifest.json").read_text())
+    assert new["version"] == 3 and new["fingerprint"] == man["fingerprint"] and new["upgraded_from"] == old
+    # a chunk written with the old metric names
+    chunk = sorted((full[0] / "chunks").glob("chunk_*.npz"))[0]
+    with np.load(chunk) as z:
+        arrays = {k: z[k] for k in z.files}
+    renamed = {"rms_error_after_transient": "rms_error_after_4s", "max_error_after_transient": "max_error_after_4s",
+               "final_controller_state": "final_theta_hat"}
+    assert all(f"adaptive/{k}" in arrays for k in renamed)
+    legacy = {f"adaptive/{renamed[k[9:]]}" if k[9:] in renamed else k: v for k, v in arrays.items()}
+    (d / "chunks").mkdir(exist_ok=True)
+    np.savez(d / "chunks" / chunk.name, **legacy)
+    r = load_results(d)
+    assert set(r) == set(arrays)
+    for k in arrays:
+        np.testing.assert_array_equal(r[k], arrays[k], err_msg=k)
+
+
+def test_lanes_is_the_old_name_of_sequential(tmp_path):
+    """A sweep file with layout = "lanes" still loads, with a FutureWarning, as "sequential"."""
+    p = tmp_path / "sweep.toml"
+    p.write_text('layout = "lanes"\n' + _sweep_text())
+    with pytest.warns(FutureWarning, match="sequential"):
+        cfg = hyriso_jax.config.load_sweep(p)
+    assert cfg.layout == "sequential" and cfg.raw["layout"] == "sequential"
 
 
 def _with_layout(cfg, layout):
@@ -441,9 +500,9 @@ def test_summary_json_contents(cli_sweep):
     # paired comparisons of the two controllers on the samples both solved
     both = ok["adaptive"] & ok["robust"]
     assert both.any()
-    for m in ("rms_error", "rms_error_after_4s"):
+    for m in ("rms_error", "rms_error_after_transient"):
         p = s["paired"][f"adaptive vs robust: {m}"]
-        # paired over the samples both solved where the metric is defined (the after-4-s one is
+        # paired over the samples both solved where the metric is defined (the after-transient one is
         # undefined, NaN, for this 0.5 s horizon, so its comparison has n = 0)
         both_m = both & np.isfinite(r[f"adaptive/{m}"]) & np.isfinite(r[f"robust/{m}"])
         xa, xb = r[f"adaptive/{m}"][both_m], r[f"robust/{m}"][both_m]
@@ -501,7 +560,7 @@ def test_cli_refuses_a_different_seed_in_the_same_folder(cli_sweep, monkeypatch)
     ("unknown-key", '[uncertainty]\ndefault = { dist = "uniform_rel", rel = 0.2 }\nbogus = 1\n', ("bogus",)),
     ("not-toml", '[uncertainty\n', ("TOML",)),
     ("layout", '[uncertainty]\ndefault = { dist = "uniform_rel", rel = 0.2 }\n',
-     ("layout", "'auto', 'vmap', 'lanes'", "'rows'"), 'layout = "rows"\n'),
+     ("layout", "'auto', 'vmap', 'sequential'", "'rows'"), 'layout = "rows"\n'),
 ], ids=lambda b: b[0])
 def test_cli_malformed_sweep_exits_2_and_writes_nothing(tmp_path, monkeypatch, bad):
     _, tail, words, *head = bad

@@ -21,8 +21,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from hyriso_jax import cli, tune as T  # noqa: E402
-from hyriso_jax.config import ConfigError, load_run, load_sweep, load_tune  # noqa: E402
+from hyriso_jax import cli  # noqa: E402
+from hyriso_jax import objective as O  # noqa: E402
+from hyriso_jax import tune as T  # noqa: E402
+from hyriso_jax.config import ConfigError, gains_toml, load_run, load_sweep, load_tune  # noqa: E402
 
 PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper"
 
@@ -94,7 +96,7 @@ def grad0(cfg):
 @pytest.fixture(scope="module")
 def full_run(cfg, tmp_path_factory):
     out = tmp_path_factory.mktemp("tune_full")
-    summary = T.run_tuning(cfg, out, progress=False, evaluate=True)
+    summary = T.run_tuning(cfg, out, progress=False, evaluate=True, write_gains=gains_toml)  # as `hyriso tune` does
     return out, summary
 
 
@@ -150,8 +152,7 @@ def test_reparameterisation_inverts_and_respects_bounds(low, high):
 def test_quadrature_costs_match_the_saved_trajectory(cfg):
     """∫‖e‖² and ∫‖p‖² integrated as ODE states agree with the trapezoidal rule on the run's
     save grid (an independent computation, from the same compiled run as `hyriso run`)."""
-    from hyriso_jax.config import RunConfig
-    from hyriso_jax.runner import execute
+    from hyriso_jax.runner import RunConfig, execute
 
     sc = cfg.problem.nominal
     terms = T._nominal_terms(cfg.problem, T.initial_z(cfg.problem.specs, sc))
@@ -191,6 +192,8 @@ def test_resume_gives_the_same_history(cfg, full_run, tmp_path):
     assert not (out / "history.csv").exists()
     T.run_tuning(cfg, out, progress=False, evaluate=False)
     assert T.read_history(out / "history.csv") == T.read_history(ref_out / "history.csv")
+    # the gain files are written only when asked for (write_gains; the CLI passes config.gains_toml)
+    assert not (out / "best_gains.toml").exists() and not (out / "initial_gains.toml").exists()
 
 
 def test_changed_config_refused_in_the_same_folder(cfg, full_run):
@@ -223,17 +226,22 @@ def test_best_gains_round_trip_through_run_and_sweep(cfg, full_run, tmp_path):
     assert float(sw.controllers["adaptive"].lam[0, 0]) == pytest.approx(s["best_gains"]["lam"], rel=1e-12)
     ev = json.loads((out / "evaluation" / "tuned" / "summary.json").read_text())
     assert ev["n_samples"] == 4
+    # the evaluation's sweep is built in memory (tune.held_out_sweep): the same samples as the file's
+    held = T.held_out_sweep(cfg, rc.scenario, "held")
+    assert (held.samples, held.seed, held.chunk) == (sw.samples, sw.seed, sw.chunk)
+    assert len(held.controllers) == 1 and next(iter(held.controllers.values())) is rc.scenario.controller
+    assert bool(eqx.tree_equal(held.model, sw.model)) and held.run.solver == cfg.problem.solver
 
 
 def test_no_retrace_when_gains_seed_or_plant_values_change(cfg, grad0, monkeypatch):
     traced = {"n": 0}
-    original = T._sample_terms
+    original = O._sample_terms  # the per-sample costs live in hyriso_jax.objective (re-exported by tune)
 
     def counting(*a, **k):
         traced["n"] += 1
         return original(*a, **k)
 
-    monkeypatch.setattr(T, "_sample_terms", counting)
+    monkeypatch.setattr(O, "_sample_terms", counting)
     z0 = grad0[0]
     z1 = {k: v + 0.1 for k, v in z0.items()}
     p2 = dataclasses.replace(cfg.problem, seed=jnp.asarray(99, jnp.uint32))
@@ -251,7 +259,7 @@ def test_no_retrace_when_gains_seed_or_plant_values_change(cfg, grad0, monkeypat
     [
         (("lam = { shape", "lamda = { shape"), r"gains: unknown gain 'lamda'"),
         (('ks = { shape = "diagonal" }', 'ks = { shape = "full" }'), r"gains.ks.shape: unknown 'full'"),
-        (('ks = { shape = "diagonal" }', 'rho = { shape = "scalar" }'), r"gains.rho: the 'adaptive' controller has no rho"),
+        (('ks = { shape = "diagonal" }', 'rho = { shape = "scalar" }'), r"gains.rho: the AdaptiveController has no rho"),
         (("low = 1.0, high = 60.0", "low = 5.0, high = 60.0"), r"gains.lam: initial value .* not inside the bounds"),
         (("low = 0.1, high = 20.0", "low = 2.0, high = 1.0"), r"gains.gamma: need low < high"),
         (('schedule = "constant"', 'schedule = "linear"'), r"optimizer.schedule: unknown 'linear'"),
