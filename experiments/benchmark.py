@@ -130,6 +130,19 @@ def _with_solver(config, name: str, **settings):
     return hconfig.solver_config(name, **fields)
 
 
+def _versions() -> dict[str, str]:
+    """The versions of the libraries the figures depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for dist in ("hyriso_jax", "jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix", "optax", "numpy", "scipy"):
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
 def _circle_run(kind: str, horizon: float):
     rc = hconfig.load_run(ROOT / "configs" / "paper" / f"circle_{kind}.toml")
     n_save = int(round(horizon * 10)) + 1  # the metrics need only a coarse grid
@@ -480,10 +493,14 @@ def main(argv=None):
     sizes = {c: [2] if args.quick else sizes.get(base(c), parse(args.batch_sizes if c.startswith("adaptive:") else args.explicit_batch_sizes))
              for c in args.controllers.split(",")}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "quick": args.quick,
-            "xla_flags": os.environ.get("XLA_FLAGS", ""), "compiler_options": hj.xla_flags.compiler_options()}
+            "processor": platform.processor() or platform.machine(), "python": platform.python_version(),
+            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__, "versions": _versions(),
+            "command": " ".join(["python", "experiments/benchmark.py", *(sys.argv[1:] if argv is None else argv)]),
+            "quick": args.quick, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "compiler_options": hj.xla_flags.compiler_options()}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y-%m-%dT%H%M")
     res = {"meta": meta, "section_meta": {}}
     old = out / "benchmark.json"
     if old.exists() and not args.fresh:  # sections not run now are kept, each with the date of its run
@@ -500,6 +517,10 @@ def main(argv=None):
                 res["section_meta"].setdefault(name, meta)
         (out / "benchmark.json").write_text(json.dumps(res, indent=2))
         write_markdown(out / "benchmark.md", res)
+        # this run's own record, never overwritten: the history of the measurements
+        own = {"meta": meta, **{name: res[name] for name in sections if name in res}}
+        (out / "records").mkdir(exist_ok=True)
+        (out / "records" / f"{stamp}_{'+'.join(sections)}.json").write_text(json.dumps(own, indent=2))
 
     if "model" in sections:
         print("model:", flush=True)
