@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .builtin_robots import configs_dir
 from .config import ConfigError, load_run
 from .plotting import save_error_figure, save_pose_grid
 from .runner import RunConfig, atomic_write_text, execute, save_run, to_jsonable, trajectory_arrays, with_horizon
@@ -50,11 +51,16 @@ class Claim:
 
 
 def default_config_dir() -> Path:
-    """``configs/paper`` of the working directory, else of the source checkout."""
-    for cand in (Path("configs/paper"), Path(__file__).resolve().parents[1] / "configs" / "paper"):
-        if (cand / "circle_adaptive.toml").is_file():
-            return cand
-    raise ConfigError("configs/paper: not found; run from the project folder or pass --configs DIR")
+    """``configs/paper`` of the working directory if it has the paper's runs (a checkout, or
+    your edited copy), else the package's own (``hyriso_jax/configs/paper``, package data: an
+    installed wheel finds them from any folder)."""
+    cand = Path("configs/paper")
+    if (cand / "circle_adaptive.toml").is_file():
+        return cand
+    packaged = configs_dir() / "paper"
+    if (packaged / "circle_adaptive.toml").is_file():
+        return packaged
+    raise ConfigError(f"{packaged}: the package's paper configs are missing; pass --configs DIR")
 
 
 def load_paper_runs(config_dir: Path | None = None, quick: bool = False) -> dict[str, RunConfig]:

@@ -576,7 +576,7 @@ def describe(robot: Robot) -> str:
 
 
 def _from_design(design: Mapping) -> Robot:
-    """A robot from a design table of :mod:`hyriso_jax.builtin_robots`."""
+    """A robot from a design table of :mod:`hyriso_jax.builtin_robots` (a packaged robot TOML)."""
     links = [LinkSpec(**ln) for ln in design["links"]]
     return make_robot(links, design["groups"], design.get("end_effector_mass"), design.get("shared"),
                       design.get("gravity", (0.0, 0.0)), name=design["name"])
@@ -589,7 +589,7 @@ def paper_robot() -> Robot:
     m = [0.3, 0.3, 0.51, 0.51] kg; I = 0.025 kg m²; motor mass 0.1 kg at the R-R joint;
     m* = 0.25 kg; shared k = 0.03, d = 0.05; A = diag(2, 2, 0.1, 0.1).
     """
-    return _from_design(_designs.PAPER_2R2S)
+    return _from_design(_designs.design("paper_2R2S"))
 
 
 def rsrrss_robot() -> Robot:
@@ -600,7 +600,7 @@ def rsrrss_robot() -> Robot:
     at every revolute joint but the base; m* = 0.2 kg. Groups: "motor" (a = 2) for every joint,
     "bend" (a = 0.1) for every bending variable.
     """
-    return _from_design(_designs.RSRRSS)
+    return _from_design(_designs.design("RSRRSS"))
 
 
 def rrrrss_robot() -> Robot:
@@ -610,7 +610,7 @@ def rrrrss_robot() -> Robot:
     at the three moving R-R joints; soft links L = 0.8 m, m = 0.4 kg, shared k = 0.03, d = 0.05;
     m* = 0.2 kg. Groups: "motor" (a = 2), "bend" (a = 0.1).
     """
-    return _from_design(_designs.RRRRSS)
+    return _from_design(_designs.design("RRRRSS"))
 
 
 BUILTIN_ROBOTS = {"paper_2R2S": paper_robot, "RSRRSS": rsrrss_robot, "RRRRSS": rrrrss_robot}

@@ -148,47 +148,43 @@ def test_gravity_is_a_leaf():
 # TOML configs
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", list(BUILTINS))
-def test_toml_matches_builtin(name):
-    loaded = load_robot(CONFIGS / f"{name}.toml")
+def test_builtin_is_the_packaged_toml(name):
+    """One definition: the built-in robot is the packaged robot TOML, read by the validating
+    loader (hyriso_jax.config.load_robot) to the last bit; the checkout's configs/robots is that
+    same file (a link into the package)."""
+    from hyriso_jax.builtin_robots import configs_dir
+
+    packaged = configs_dir() / "robots" / f"{name}.toml"
+    assert packaged.is_file() and Path(hj.__file__).parent in packaged.resolve().parents
+    assert (CONFIGS / f"{name}.toml").resolve() == packaged.resolve()
+    loaded = load_robot(packaged)
     builtin = BUILTINS[name]()
+    assert hj.builtin_robot(name).structure == builtin.structure
     assert loaded.structure == builtin.structure
     for field in ("lengths", "values", "gains", "gravity"):
         a, b = np.asarray(getattr(loaded, field)), np.asarray(getattr(builtin, field))
         assert a.shape == b.shape and a.dtype == b.dtype == np.float64
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0, err_msg=field)
+        np.testing.assert_array_equal(a, b, err_msg=field)
 
 
-@pytest.mark.parametrize("name", list(BUILTINS))
-def test_toml_file_equals_builtin_design_table(name):
-    """configs/robots/<name>.toml and hyriso_jax.builtin_robots hold the same description, key
-    for key (the TOML's ``description`` aside); numbers agree to rounding (RSRRSS's inertias are
-    m L²/12 computed in the design table and 0.016 in the file)."""
-    import tomllib
+def test_paper_robot_theta_and_values_from_the_conventions():
+    """The paper robot's numbers (Sec. V-A) and its Θ₂, exactly: a changed packaged TOML fails here."""
+    robot = hj.paper_robot()
+    np.testing.assert_array_equal(np.asarray(robot.values), [0.3, 0.025, 0.1, 0.3, 0.025, 0.51, 0.51, 0.25, 0.05, 0.03])
+    np.testing.assert_array_equal(np.asarray(robot.lengths), [1.0, 1.0, 1.0, 1.0])
+    np.testing.assert_array_equal(np.asarray(robot.gains), [2.0, 0.1])
+    np.testing.assert_allclose(np.asarray(hj.theta(robot)),
+                               [0.15, 0.0125, 0.05, 0.15, 0.0125, 0.255, 5.1, 0.255, 5.1, 0.125, 2.5, 0.5, 0.3],
+                               rtol=1e-15, atol=0)
 
-    from hyriso_jax.builtin_robots import DESIGNS
 
-    toml = tomllib.loads((CONFIGS / f"{name}.toml").read_text())
-    design = DESIGNS[name]
-    toml.pop("description", None)
-    toml.setdefault("gravity", [0.0, 0.0])
-
-    def same(a, b, where):
-        if isinstance(a, dict):
-            a = {k: v for k, v in a.items() if v is not None}
-            b = {k: v for k, v in b.items() if v is not None}
-            assert set(a) == set(b), where
-            for k in a:
-                same(a[k], b[k], f"{where}.{k}")
-        elif isinstance(a, (list, tuple)):
-            assert len(a) == len(b), where
-            for i, (x, y) in enumerate(zip(a, b)):
-                same(x, y, f"{where}[{i}]")
-        elif isinstance(a, str):
-            assert a == b, where
-        else:
-            assert b == pytest.approx(a, rel=1e-15, abs=0), where
-
-    same(design, toml, name)
+def test_rsrrss_inertia_is_the_files_number():
+    """RSRRSS's rigid inertia is the TOML's 0.016 (it used to be m L²/12 = 0.016000000000000004 in a
+    second, Python definition)."""
+    s = hj.rsrrss_robot().structure
+    values = dict(zip(s.param_names, np.asarray(hj.rsrrss_robot().values).tolist()))
+    inertias = [v for k, v in values.items() if k.startswith("I")]
+    assert inertias and all(v == 0.016 for v in inertias), values
 
 
 def test_load_robot_builtin_name():
