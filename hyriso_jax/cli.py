@@ -194,7 +194,10 @@ def _cmd_tune(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__  # the package's __init__ is light (no jax)
+
     p = argparse.ArgumentParser(prog="hyriso", description="Hybrid rigid-soft robot simulation and control")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("describe", help="print a robot's model summary (links, variables, Θ₂)")
     d.add_argument("robot", nargs="?", default="paper_2R2S", help="a built-in name or a robot TOML file")
@@ -207,7 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="run the paper's eight runs; write figures, results.json, results.md")
     rp.add_argument("--out", default="results", help="output folder (default results/)")
     rp.add_argument("--quick", action="store_true", help="shortened horizons (a smoke run for CI)")
-    rp.add_argument("--configs", type=Path, default=None, help="folder of the paper's run configs (default configs/paper)")
+    rp.add_argument("--configs", type=Path, default=None,
+                    help="folder of the paper's run configs (default: configs/paper if the working folder has it, "
+                         "else the package's own)")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
     rp.set_defaults(func=_cmd_reproduce)
     sw = sub.add_parser("sweep", help="Monte-Carlo sweep over sampled plants (chunked, resumable)")

@@ -21,6 +21,7 @@ import optimistix as optx
 
 from . import references as R
 from .batch import LAYOUTS
+from .builtin_robots import CONFIG_KINDS, configs_dir
 from .controllers import AdaptiveController, ExactController, NominalController, RobustController
 from .disturbances import ENTRIES, StepForce
 from .parameters import theta
@@ -33,6 +34,23 @@ from .sweep import SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
 from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
 from .uncertainty import UncertaintyError, make_uncertainty
+
+
+def packaged_config(path_or_name: str | Path) -> Path:
+    """``path_or_name`` if it is a file; else the shipped config it names, so that the
+    documented paths work from any folder with an installed wheel: ``configs/paper/circle_adaptive.toml``,
+    ``paper/circle_adaptive.toml`` or ``paper/circle_adaptive`` all give
+    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: paper, robots, sweeps, tuning).
+    Anything else is returned unchanged (and read_toml reports the missing file)."""
+    path = Path(path_or_name)
+    if path.is_file() or path.is_absolute():
+        return path
+    parts = path.parts[1:] if path.parts[:1] == ("configs",) else path.parts
+    if len(parts) == 2 and parts[0] in CONFIG_KINDS:
+        cand = configs_dir() / parts[0] / (parts[1] if parts[1].endswith(".toml") else parts[1] + ".toml")
+        if cand.is_file():
+            return cand
+    return path
 
 
 def _check_keys(where: str, table: Mapping[str, Any], allowed: set[str], required: set[str] = frozenset()):
@@ -90,7 +108,8 @@ def load_robot(path_or_name: str | Path) -> Robot:
     """A robot from a TOML file, or a built-in by name (one of ``BUILTIN_ROBOTS``)."""
     if isinstance(path_or_name, str) and path_or_name in BUILTIN_ROBOTS:
         return builtin_robot(path_or_name)
-    return robot_from_dict(read_toml(path_or_name), str(path_or_name))
+    path = packaged_config(path_or_name)
+    return robot_from_dict(read_toml(path), str(path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,8 +442,9 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
 
 
 def load_run(path: str | Path) -> RunConfig:
-    """Read and validate a run config file (``configs/paper/*.toml``)."""
-    path = Path(path)
+    """Read and validate a run config file (``configs/paper/*.toml``; a shipped one also by
+    name, see :func:`packaged_config`)."""
+    path = packaged_config(path)
     return run_from_dict(read_run_toml(path), str(path), path.parent)
 
 
@@ -478,8 +498,9 @@ def uncertainty_from_dict(d: Mapping[str, Any], robot, where: str = "uncertainty
 
 def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None = None, seed: int | None = None,
                layout: str | None = None) -> SweepConfig:
-    """Read and validate a sweep config (``configs/sweeps/*.toml``); CLI overrides win."""
-    path = Path(path)
+    """Read and validate a sweep config (``configs/sweeps/*.toml``, or a shipped one by name);
+    CLI overrides win."""
+    path = packaged_config(path)
     data = read_toml(path)
     src = str(path)
     if "controller" in data or ("base" in data and "controllers" not in data):
@@ -536,9 +557,9 @@ _TUNE_SOLVER_KEYS = {"solver", "max_steps", "checkpoints"}
 
 def load_tune(path: str | Path):
     """Read and validate a tuning config (``configs/tuning/*.toml``) into a
-    :class:`~hyriso_jax.tune.TuneConfig` (nothing is computed)."""
+    :class:`~hyriso_jax.tune.TuneConfig` (nothing is computed); a shipped one also by name."""
 
-    path = Path(path)
+    path = packaged_config(path)
     data = read_toml(path)
     src = str(path)
     _check_keys(src, data, _TUNE_KEYS, {"run", "gains"})
