@@ -68,7 +68,7 @@ def unstack(x, n: int | None = None) -> list:
     return [x[i] for i in range(n)]
 
 
-def stack(xs, like) -> "jnp.ndarray":
+def stack(xs, like) -> jnp.ndarray:
     """A ``(k,)`` array (or nested lists → ``(k, m, …)``) with structural zeros materialised."""
     if isinstance(xs, (list, tuple)):
         return jnp.stack([stack(x, like) for x in xs])

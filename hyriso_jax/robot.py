@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Mapping, Sequence, Union
+from collections.abc import Mapping, Sequence
 
 import equinox as eqx
 import jax
@@ -34,8 +34,8 @@ from . import builtin_robots as _designs
 LINK_KINDS = ("rigid", "soft")
 JOINT_TYPES = ("revolute", "fixed")
 
-Number = Union[float, int]
-ParamValue = Union[Number, str]  # a number, or the name of a shared parameter
+Number = float | int
+ParamValue = Number | str  # a number, or the name of a shared parameter
 
 
 class RobotError(ValueError):
@@ -245,7 +245,7 @@ class Robot(eqx.Module):
         out.update({n: self.gains[..., g] for g, n in enumerate(s.group_names)})
         return out
 
-    def replace(self, **named: float | Array) -> "Robot":
+    def replace(self, **named: float | Array) -> Robot:
         """A copy with the named parameters (see :meth:`parameter_names`) replaced."""
         s = self.structure
         lengths, values, gains = self.lengths, self.values, self.gains
@@ -262,7 +262,7 @@ class Robot(eqx.Module):
                 )
         return eqx.tree_at(lambda r: (r.lengths, r.values, r.gains), self, (lengths, values, gains))
 
-    def astype(self, dtype) -> "Robot":
+    def astype(self, dtype) -> Robot:
         """The same robot with every array leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
         return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
 

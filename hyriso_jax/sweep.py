@@ -340,7 +340,8 @@ def write_report(out: Path, summary: dict) -> None:
     lines = [f"# Sweep {summary['name']}", "", f"{summary['n_samples']} samples, {summary['n_failed']} failed in at least one controller,"
              f" {summary.get('wall_s', float('nan')):.1f} s of compute"
              + (f" (completed on {summary['devices']} device(s))." if "devices" in summary else "."), "",
-             "| controller | failure rate | collision rate | bound (11) violated | RMS error p5 | p50 | p95 | max |", "|---|---|---|---|---|---|---|---|"]
+             "| controller | failure rate | collision rate | bound (11) violated | RMS error p5 | p50 | p95 | max |",
+             "|---|---|---|---|---|---|---|---|"]
     nan_stats = {k: float("nan") for k in ("p5", "p50", "p95", "max")}
     for c, e in summary["controllers"].items():
         s = e["metrics"].get("rms_error", nan_stats)  # absent when every sample failed

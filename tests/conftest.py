@@ -194,7 +194,7 @@ def _run_plain(robot, states):
     return {k: np.asarray(x) for k, x in _plain_batch(robot, *(jnp.asarray(x) for x in states)).items()}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _plain_results(name):
     robot = with_gravity(BUILTINS[name]())
     states = _plain_states(name)
@@ -254,7 +254,7 @@ def _paper_states():
     return tuple(np.concatenate([r, x]) for r, x in zip(ref, (q, qd, v, a)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _paper_results():
     robots = dict(
         paper=hj.paper_robot(),

@@ -25,6 +25,7 @@ import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from conftest import assert_same_results  # noqa: E402
 
 import hyriso_jax.batch  # noqa: E402
 import hyriso_jax.config  # noqa: E402
@@ -34,8 +35,6 @@ import hyriso_jax.sweep  # noqa: E402
 import hyriso_jax.uncertainty  # noqa: E402
 from hyriso_jax.metrics import status_name  # noqa: E402
 from hyriso_jax.parameters import theta  # noqa: E402
-
-from conftest import assert_same_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP_TOML = ROOT / "configs" / "sweeps" / "circle_pm20.toml"
@@ -326,7 +325,8 @@ def test_layout_auto_and_bad_layout(cfg):
     otherwise; an unknown layout is named with the allowed ones before anything is traced."""
     import dataclasses
 
-    from hyriso_jax.batch import _CPU_SUB_BATCH as wide, resolve_layout
+    from hyriso_jax.batch import _CPU_SUB_BATCH as wide
+    from hyriso_jax.batch import resolve_layout
     from hyriso_jax.solvers import Rodas4, Tsit5
 
     full = hyriso_jax.config.load_sweep(SWEEP_TOML, chunk=wide)  # adaptive and robust

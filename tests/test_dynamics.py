@@ -12,10 +12,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import BENT, FD_DESIGNS, N_STATES, STRAIGHT, _plain_results, _plain_states, _run_plain, with_gravity
 
 import hyriso_jax as hj
-
-from conftest import BENT, FD_DESIGNS, N_STATES, STRAIGHT, _plain_results, _plain_states, _run_plain, with_gravity
 
 
 def close(actual, desired, tol=1e-10):

@@ -11,10 +11,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import REFERENCE, with_gravity
 
 import hyriso_jax as hj
-
-from conftest import REFERENCE, with_gravity
 
 T_END = 5.0
 TS = jnp.linspace(0.0, T_END, 26)

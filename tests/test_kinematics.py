@@ -12,10 +12,9 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
+from conftest import BUILTINS, random_states
 
 import hyriso_jax as hj
-
-from conftest import BUILTINS, random_states
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,7 +128,7 @@ def _link_states(robot):
     return q_bent, q_straight
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _kinematics_results(name):
     robot = BUILTINS[name]()
     parts = _tip_states(robot)

@@ -8,10 +8,9 @@ of group g and zero elsewhere, and summing the columns of φ over its groups giv
 """
 
 import numpy as np
+from conftest import BUILTINS
 
 import hyriso_jax as hj
-
-from conftest import BUILTINS
 
 
 def close(actual, desired, tol=1e-10):
@@ -48,7 +47,7 @@ def test_paper_regressor_at_q0(ref, paper_lib):
 def test_paper_regressor_times_theta_at_random_states(paper_lib):
     """Y₂Θ₂ = A⁻¹τ at every random state and for the three parameter sets (one of them with
     random lengths, masses, gains and gravity)."""
-    for label, out in paper_lib["outputs"].items():
+    for _label, out in paper_lib["outputs"].items():
         close(np.einsum("nij,nj->ni", out["Y2"], out["theta"]), out["tau0"])
 
 

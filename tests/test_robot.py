@@ -7,11 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import BUILTINS
 
 import hyriso_jax as hj
 from hyriso_jax.config import ConfigError, load_robot
-
-from conftest import BUILTINS
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "robots"
 PAPER_TOML = CONFIGS / "paper_2R2S.toml"

@@ -15,11 +15,10 @@ import pytest  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax import config as hconfig  # noqa: E402
-from hyriso_jax.runner import with_horizon  # noqa: E402
 from hyriso_jax.config import solver_config  # noqa: E402
+from hyriso_jax.runner import with_horizon  # noqa: E402
 from hyriso_jax.simulation import SolverConfig, simulate, step_size_controller  # noqa: E402
 from hyriso_jax.solvers import _KA, _KB, _KG, ESDIRK5, Adams, Rodas4, Tsit5  # noqa: E402
-
 
 
 def _named(config, name, **settings):

@@ -24,14 +24,13 @@ from pathlib import Path  # noqa: E402
 import equinox as eqx  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from conftest import assert_same_results  # noqa: E402
 
 import hyriso_jax.cli  # noqa: E402
 import hyriso_jax.config  # noqa: E402
 import hyriso_jax.runner  # noqa: E402
 import hyriso_jax.sweep  # noqa: E402
 from hyriso_jax.sweep import SweepError, load_results, run_sweep  # noqa: E402
-
-from conftest import assert_same_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP_TOML = ROOT / "configs" / "sweeps" / "circle_pm20.toml"

@@ -8,10 +8,8 @@ vmapped call (conftest.paper_lib).
 
 import numpy as np
 import pytest
-
-from conftest import N_PAPER_RANDOM, RANDOM_PAPER_PARAMS
-
 import sympy_reference as sr  # noqa: E402  (an import error in the reference must fail, not skip)
+from conftest import N_PAPER_RANDOM, RANDOM_PAPER_PARAMS
 
 PARAM_SETS = {
     "paper": {},

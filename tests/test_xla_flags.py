@@ -13,7 +13,12 @@ import numpy as np
 import pytest
 
 from hyriso_jax import xla_flags
-from hyriso_jax.xla_flags import LOOP_KERNEL_OPTION, LOOP_KERNEL_THRESHOLD, enable_cpu_loop_kernels, with_cpu_loop_kernels
+from hyriso_jax.xla_flags import (
+    LOOP_KERNEL_OPTION,
+    LOOP_KERNEL_THRESHOLD,
+    enable_cpu_loop_kernels,
+    with_cpu_loop_kernels,
+)
 
 ENTRY = f"{LOOP_KERNEL_OPTION}={LOOP_KERNEL_THRESHOLD}"
 
