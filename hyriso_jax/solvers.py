@@ -239,7 +239,7 @@ class Adams(diffrax.AbstractAdaptiveSolver):
     Why: on the smooth, non-stiff closed loops the step size is set by accuracy, and a step
     costs 2 evaluations instead of Tsit5's 6, at somewhat more steps and comparable accuracy
     against a tight reference solve.  Its stability region is small: not for the stiff robust
-    loop.  Use it with a PI step-size controller (see ``simulation._step_size_controller``).
+    loop.  Use it with a PI step-size controller (see ``simulation.step_size_controller``).
     Its step sequence is sensitive to rounding on the closed loop (see
     ``controllers.AbstractController.default_solver``): no step-size controller setting tried made the step count
     insensitive to a rounding-level change of q(0).
