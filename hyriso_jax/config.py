@@ -30,7 +30,7 @@ from .runner import RunConfig, with_horizon
 from .simulation import Scenario, SolverConfig
 from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
 from .subtasks import JointLimits, ObstacleAvoidance
-from .sweep import SweepConfig
+from .sweep import MAX_SAMPLES, SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
 from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
 from .uncertainty import UncertaintyError, make_uncertainty
@@ -205,26 +205,35 @@ def _reference(where: str, d: dict):
     if kind == "circle":
         kw = {}
         if "center" in d:
-            kw["center"] = _vector(f"{where}.center", d["center"], 2)
+            kw["center"] = _finite(f"{where}.center", _vector(f"{where}.center", d["center"], 2))
         if "radii" in d:
-            kw["radii"] = _vector(f"{where}.radii", d["radii"], 2)
+            kw["radii"] = _finite(f"{where}.radii", _vector(f"{where}.radii", d["radii"], 2))
         for k in ("omega", "phase"):
             if k in d:
-                kw[k] = _number(f"{where}.{k}", d[k])
-        return R.Circle(**kw)
+                kw[k] = _finite(f"{where}.{k}", _number(f"{where}.{k}", d[k]))
+        return _build(where, R.Circle, **kw)
     if kind == "waypoints":
         _check_keys(where, d, _REF_KEYS[kind], {"kind", "times", "points"})
-        times = _vector(f"{where}.times", d["times"])
+        times = _finite(f"{where}.times", _vector(f"{where}.times", d["times"]))
         if not isinstance(d["points"], list):
             raise ConfigError(f"{where}.points: expected an array of [x, y] pairs")
-        points = np.stack([_vector(f"{where}.points[{i}]", p, 2) for i, p in enumerate(d["points"])]) if d["points"] else np.zeros((0, 2))
+        points = np.stack([_finite(f"{where}.points[{i}]", _vector(f"{where}.points[{i}]", p, 2))
+                           for i, p in enumerate(d["points"])]) if d["points"] else np.zeros((0, 2))
         if len(points) != len(times) or len(times) < 1:
             raise ConfigError(f"{where}: times and points must have the same (non-zero) length, got {len(times)} and {len(points)}")
         if np.any(np.diff(times) <= 0):
             raise ConfigError(f"{where}.times: must be strictly increasing, got {times.tolist()}")
-        return R.Waypoints(times, points)
+        return _build(where, R.Waypoints, times, points)
     _check_keys(where, d, _REF_KEYS[kind], {"kind", "point"})
-    return R.SetPoint(_vector(f"{where}.point", d["point"], 2))
+    return _build(where, R.SetPoint, _finite(f"{where}.point", _vector(f"{where}.point", d["point"], 2)))
+
+
+def _build(where: str, cls, *args, **kw):
+    """``cls(*args, **kw)``, its ValueError as a ConfigError naming the file (``where``)."""
+    try:
+        return cls(*args, **kw)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 # controller kind -> (class, the gains it takes); the paper's configs list every gain of Sec. V-A
@@ -280,8 +289,8 @@ def _controller(where: str, d: dict, robot, base_dir: Path):
     for k in ("pinv_threshold", "pinv_max_damping"):
         if k in d:
             v = _number(f"{where}.{k}", d[k])
-            if not v >= 0:
-                raise ConfigError(f"{where}.{k}: must be >= 0, got {v}")
+            if not (v >= 0 and math.isfinite(v)):
+                raise ConfigError(f"{where}.{k}: expected a finite number >= 0, got {v}")
             kw[k] = v
     if "adaptation_gains" in d:
         kw["adaptation_gains"] = _positive(f"{where}.adaptation_gains", _scalar_or_vector(f"{where}.adaptation_gains", d["adaptation_gains"]))
@@ -393,7 +402,9 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         entry = d.get("entry", "physical")
         if entry not in ENTRIES:
             raise ConfigError(f"{w}.entry: unknown {entry!r}; allowed: {list(ENTRIES)}")
-        disturbance = StepForce(_vector(f"{w}.force", d["force"], 2), _number(f"{w}.onset", d.get("onset", 0.0)), entry=entry)
+        force = _finite(f"{w}.force", _vector(f"{w}.force", d["force"], 2))
+        onset = _finite(f"{w}.onset", _number(f"{w}.onset", d.get("onset", 0.0)))
+        disturbance = _build(w, StepForce, force, onset, entry=entry)
 
     subtasks, obstacles, limits = [], None, None
     if "obstacles" in data:
@@ -402,14 +413,19 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         _check_keys(w, d, {"centers", "r", "R", "points", "subtask", "weight", "softening"}, {"centers", "r", "R", "points"})
         if not isinstance(d["centers"], list) or not d["centers"]:
             raise ConfigError(f"{w}.centers: expected an array of [x, y] pairs")
-        centers = np.stack([_vector(f"{w}.centers[{i}]", c, 2) for i, c in enumerate(d["centers"])])
-        r = np.broadcast_to(_scalar_or_vector(f"{w}.r", d["r"]), (len(centers),))
-        R = np.broadcast_to(_scalar_or_vector(f"{w}.R", d["R"]), (len(centers),))
+        centers = np.stack([_finite(f"{w}.centers[{i}]", _vector(f"{w}.centers[{i}]", c, 2)) for i, c in enumerate(d["centers"])])
+        r, R = (_finite(f"{w}.{k}", _scalar_or_vector(f"{w}.{k}", d[k])) for k in ("r", "R"))
+        for k, v in (("r", r), ("R", R)):
+            if np.ndim(v) == 1 and len(v) != len(centers):
+                raise ConfigError(f"{w}.{k}: expected a number or {len(centers)} numbers (one per obstacle), got {len(v)}")
+        r = np.broadcast_to(r, (len(centers),))
+        R = np.broadcast_to(R, (len(centers),))
         if np.any(r <= 0) or np.any(R <= r):
             raise ConfigError(f"{w}: need 0 < r < R for every obstacle, got r = {r.tolist()}, R = {R.tolist()}")
         weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
         soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
-        obstacles = ObstacleAvoidance(centers, r, R, _points(f"{w}.points", d["points"], robot), weight=weight, softening=soft)
+        obstacles = _build(w, ObstacleAvoidance, centers, r, R, _points(f"{w}.points", d["points"], robot), weight=weight,
+                           softening=soft)
         if not isinstance(d.get("subtask", False), bool):
             raise ConfigError(f"{w}.subtask: expected true or false")
         if d.get("subtask", False):
@@ -420,11 +436,17 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         _check_keys(w, d, {"q_min", "q_max", "subtask", "weight", "softening"}, {"q_min", "q_max"})
         qmin = _vector(f"{w}.q_min", d["q_min"], n)  # "-inf" / "inf": that variable is not limited
         qmax = _vector(f"{w}.q_max", d["q_max"], n)
+        for k, v in (("q_min", qmin), ("q_max", qmax)):
+            if np.any(np.isnan(v)):
+                raise ConfigError(f"{w}.{k}: must be numbers (-inf / inf: not limited), got {v.tolist()}")
+        if np.any(qmin == np.inf) or np.any(qmax == -np.inf):
+            raise ConfigError(f"{w}: q_min = inf or q_max = -inf limits nothing; write q_min = -inf, q_max = inf for "
+                              f"no limit, got q_min = {qmin.tolist()}, q_max = {qmax.tolist()}")
         if np.any(qmax <= qmin):
             raise ConfigError(f"{w}: need q_min < q_max, got q_min = {qmin.tolist()}, q_max = {qmax.tolist()}")
         weight = _positive(f"{w}.weight", _number(f"{w}.weight", d.get("weight", 1.0)))
         soft = _positive(f"{w}.softening", _number(f"{w}.softening", d.get("softening", 1e-4)))
-        limits = JointLimits(qmin, qmax, weight=weight, softening=soft)
+        limits = _build(w, JointLimits, qmin, qmax, weight=weight, softening=soft)
         if not isinstance(d.get("subtask", False), bool):
             raise ConfigError(f"{w}.subtask: expected true or false")
         if d.get("subtask", False):
@@ -455,9 +477,11 @@ _SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "layout
 _UNC_KEYS = {"default", "params", "q0", "disturbance", "obstacles"}
 
 
-def _int(where, v, minimum):
+def _int(where, v, minimum, maximum: int | None = None):
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise ConfigError(f"{where}: expected an integer >= {minimum}, got {v!r}")
+    if maximum is not None and v > maximum:
+        raise ConfigError(f"{where}: expected an integer <= {maximum:_}, got {v:_}")
     return v
 
 
@@ -526,8 +550,8 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
         controllers = {name: _controller(f"{src}: controllers.{name}", tbl, robot, path.parent)
                        for name, tbl in data["controllers"].items()}
     model = uncertainty_from_dict(data["uncertainty"], robot, f"{src}: uncertainty")
-    samples = _int(f"{src}: samples", samples if samples is not None else data.get("samples", 1000), 1)
-    chunk = _int(f"{src}: chunk", chunk if chunk is not None else data.get("chunk", 64), 1)
+    samples = _int(f"{src}: samples", samples if samples is not None else data.get("samples", 1000), 1, MAX_SAMPLES)
+    chunk = _int(f"{src}: chunk", chunk if chunk is not None else data.get("chunk", 64), 1, MAX_SAMPLES)
     seed = _int(f"{src}: seed", seed if seed is not None else data.get("seed", 0), 0)
     if seed >= 2**32:
         raise ConfigError(f"{src}: seed: must be below 2**32, got {seed}")
@@ -538,7 +562,10 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
     if layout not in LAYOUTS:
         raise ConfigError(f"{src}: layout: expected one of {list(LAYOUTS)}, got {layout!r}")
     raw = dict(data, samples=samples, chunk=chunk, seed=seed, layout=layout, run=str(run.source))
-    return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw, layout)
+    try:  # (the chunk's memory estimate: chunk × solver.n_save)
+        return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw, layout)
+    except ValueError as exc:
+        raise ConfigError(f"{src}: {exc}") from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -552,6 +579,7 @@ _OBJ_KEYS = {"transient", "w_error", "w_effort", "w_collision", "margin", "w_fai
 _OPT_KEYS = {"steps", "learning_rate", "schedule", "warmup", "clip", "patience", "min_delta", "checkpoint_every",
              "max_bad_steps"}
 _TUNE_SOLVER_KEYS = {"solver", "max_steps", "checkpoints"}
+MAX_OPTIMIZER_STEPS = 100_000_000  # (steps, patience, ...): more is a typo
 
 
 def load_tune(path: str | Path):
@@ -567,8 +595,8 @@ def load_tune(path: str | Path):
     horizon = None
     if "horizon" in data:
         horizon = _number(f"{src}: horizon", data["horizon"])
-        if horizon <= 0:
-            raise ConfigError(f"{src}: horizon: must be > 0, got {horizon}")
+        if not (horizon > 0 and math.isfinite(horizon)):
+            raise ConfigError(f"{src}: horizon: expected a finite number > 0, got {horizon}")
         run = with_horizon(run, horizon)
     for sec in ("gains", "objective", "optimizer", "solver", "uncertainty"):
         if sec in data and not isinstance(data[sec], dict):
@@ -586,6 +614,12 @@ def load_tune(path: str | Path):
         objective = make_objective(**{k: _number(f"{src}: objective.{k}", v) for k, v in obj.items()})
         opt = dict(data.get("optimizer", {}))
         _check_keys(f"{src}: optimizer", opt, _OPT_KEYS)
+        for k in ("learning_rate", "clip", "min_delta"):
+            if k in opt:
+                opt[k] = _finite(f"{src}: optimizer.{k}", _number(f"{src}: optimizer.{k}", opt[k]))
+        for k in ("steps", "warmup", "patience", "checkpoint_every", "max_bad_steps"):
+            if k in opt:
+                _int(f"{src}: optimizer.{k}", opt[k], 0, MAX_OPTIMIZER_STEPS)
         optimizer = OptimizerConfig(**opt)
         sol = dict(data.get("solver", {}))
         _check_keys(f"{src}: solver", sol, _TUNE_SOLVER_KEYS)
@@ -597,8 +631,8 @@ def load_tune(path: str | Path):
         solver = dataclasses.replace(run.solver, **sol)
         unc = data.get("uncertainty", {"default": {"dist": "fixed"}})
         model = uncertainty_from_dict(unc, run.scenario.plant, f"{src}: uncertainty")
-        samples = _int(f"{src}: samples", data.get("samples", 16), 1)
-        eval_samples = _int(f"{src}: eval_samples", data.get("eval_samples", 64), 1)
+        samples = _int(f"{src}: samples", data.get("samples", 16), 1, MAX_SAMPLES)
+        eval_samples = _int(f"{src}: eval_samples", data.get("eval_samples", 64), 1, MAX_SAMPLES)
         seed = _int(f"{src}: seed", data.get("seed", 0), 0)
         eval_seed = _int(f"{src}: eval_seed", data.get("eval_seed", seed + 1), 0)
         for k, v in (("seed", seed), ("eval_seed", eval_seed)):

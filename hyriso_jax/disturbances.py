@@ -16,6 +16,8 @@ import jax.numpy as jnp
 from equinox import AbstractVar
 from jaxtyping import Array, Float
 
+from .robot import check_finite
+
 ENTRIES = ("physical", "scaled")
 
 
@@ -64,6 +66,8 @@ class StepForce(AbstractTipForce):
     entry: str = eqx.field(static=True)
 
     def __init__(self, force=(-2.0, 1.0), onset=8.0, *, entry="physical"):
+        check_finite("disturbance.force", force)
+        check_finite("disturbance.onset", onset)
         self.force = jnp.asarray(force, dtype=float)
         self.onset = jnp.asarray(onset, dtype=float)
         self.entry = entry
@@ -88,6 +92,7 @@ class ForceFunction(AbstractTipForce):
     entry: str = eqx.field(static=True)
 
     def __init__(self, fn, jumps=(), *, entry="physical"):
+        check_finite("disturbance.jumps", jumps)
         self.fn = fn
         self.jumps = jnp.asarray(jumps, dtype=float).reshape(-1)
         self.entry = entry

@@ -16,6 +16,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._unrolled import sincos
+from .robot import check_finite
 
 
 class AbstractReference(eqx.Module):
@@ -40,6 +41,8 @@ class Circle(AbstractReference):
     phase: Float[Array, ""]
 
     def __init__(self, center=(-0.75, 2.5), radii=(1.75, 1.0), omega=0.25 * np.pi, phase=0.0):
+        for name, v in (("center", center), ("radii", radii), ("omega", omega), ("phase", phase)):
+            check_finite(f"circle.{name}", v)
         self.center = jnp.asarray(center, dtype=float)
         self.radii = jnp.asarray(radii, dtype=float)
         self.omega = jnp.asarray(omega, dtype=float)
@@ -62,8 +65,8 @@ class Waypoints(AbstractReference):
         points = np.asarray(points, dtype=float)
         if times.ndim != 1 or points.shape != (times.shape[0], 2):
             raise ValueError(f"waypoints: times must be (k,) and points (k, 2); got {times.shape} and {points.shape}")
-        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(points))):
-            raise ValueError("waypoints: times and points must be finite")
+        check_finite("waypoints.times", times)
+        check_finite("waypoints.points", points)
         if np.any(np.diff(times) <= 0):
             raise ValueError(f"waypoints.times: must be strictly increasing, got {times.tolist()}")
         self.times = jnp.asarray(times)
@@ -82,6 +85,7 @@ class SetPoint(AbstractReference):
     point: Float[Array, " 2"]
 
     def __init__(self, point):
+        check_finite("setpoint.point", point)
         self.point = jnp.asarray(point, dtype=float)
 
     def __call__(self, t):

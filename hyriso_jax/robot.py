@@ -272,6 +272,20 @@ class Robot(eqx.Module):
 # ---------------------------------------------------------------------------------------------
 
 
+def check_finite(field: str, x, *, nan_only: bool = False):
+    """Raise a ValueError naming ``field`` if the concrete array-like ``x`` holds NaN or ±inf
+    (only NaN with ``nan_only``); traced values (a constructor called under ``jit``) are not
+    checked.  For the constructors of references, subtasks and disturbances."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except jax.errors.TracerArrayConversionError:
+        return x
+    bad = np.isnan(arr) if nan_only else ~np.isfinite(arr)
+    if np.any(bad):
+        raise ValueError(f"{field}: must be {'a number (not NaN)' if nan_only else 'finite'}, got {arr.tolist()}")
+    return x
+
+
 def _check_finite(field: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise RobotError(f"{field}: expected a number, got {value!r}")

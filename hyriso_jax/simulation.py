@@ -113,16 +113,21 @@ class SolverConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"solver.{name}: expected an integer >= {low}, got {v!r}")
         if self.n_save > MAX_SAVE_POINTS:
-            raise ValueError(f"solver.n_save: at most {MAX_SAVE_POINTS} save points, got {self.n_save}")
+            raise ValueError(f"solver.n_save: at most {MAX_SAVE_POINTS:_} save points, got {self.n_save:_}")
+        if self.max_steps > MAX_STEPS:
+            raise ValueError(f"solver.max_steps: at most {MAX_STEPS:_} steps, got {self.max_steps:_}")
         if self.dt0 is not None and (isinstance(self.dt0, bool) or not isinstance(self.dt0, (int, float))
                                      or not math.isfinite(self.dt0) or not self.dt0 > 0):
             raise ValueError(f"solver.dt0: expected a finite number > 0 or None, got {self.dt0!r}")
-        if self.checkpoints is not None and not 1 <= self.checkpoints <= self.max_steps:
+        if self.checkpoints is not None and (isinstance(self.checkpoints, bool) or not isinstance(self.checkpoints, int)
+                                             or not 1 <= self.checkpoints <= self.max_steps):
             raise ValueError(f"solver.checkpoints: must be in [1, max_steps = {self.max_steps}], got {self.checkpoints}")
 
 
 # A save grid this long holds ~1 GB of trajectory per sample in float64: larger is a typo.
 MAX_SAVE_POINTS = 10_000_000
+# A step budget this large would run for days per sample: larger is a typo.
+MAX_STEPS = 100_000_000
 
 
 class LoopTerms(NamedTuple):

@@ -21,7 +21,21 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .kinematics import link_points
-from .robot import Robot
+from .robot import Robot, check_finite
+
+
+def _weight(field: str, w) -> float:
+    w = float(w)
+    if not (np.isfinite(w) and w >= 0):
+        raise ValueError(f"{field}: expected a finite number >= 0, got {w}")
+    return w
+
+
+def _softening(field: str, s) -> float:
+    s = float(s)
+    if not (np.isfinite(s) and s > 0):
+        raise ValueError(f"{field}: expected a finite number > 0, got {s}")
+    return s
 
 
 def _soft_positive(u, delta):
@@ -64,6 +78,14 @@ class ObstacleAvoidance(AbstractSubtask):
         m = centers.shape[0]
         r = np.broadcast_to(np.asarray(r, dtype=float), (m,))
         R = np.broadcast_to(np.asarray(R, dtype=float), (m,))
+        check_finite("obstacles.centers", centers)
+        check_finite("obstacles.r", r)
+        check_finite("obstacles.R", R)
+        sig = np.asarray([float(s) for _, s in points])
+        if not np.all((sig >= 0) & (sig <= 1)):  # (NaN fails too)
+            raise ValueError(f"obstacles.points: arc fractions sigma must be in [0, 1], got {sig.tolist()}")
+        weight = _weight("obstacles.weight", weight)
+        softening = _softening("obstacles.softening", softening)
         if np.any(r <= 0) or np.any(R <= r):
             raise ValueError(f"obstacles: need 0 < r < R for every obstacle, got r={r.tolist()}, R={R.tolist()}")
         self.centers = jnp.asarray(centers)
@@ -106,6 +128,14 @@ class JointLimits(AbstractSubtask):
         q_max = np.asarray(q_max, dtype=float)
         if q_min.shape != q_max.shape or q_min.ndim != 1:
             raise ValueError(f"joint limits: q_min and q_max must be vectors of equal length, got {q_min.shape}, {q_max.shape}")
+        # ±inf: that variable is not limited (on purpose); NaN is refused, and so are q_min = +inf, q_max = -inf
+        check_finite("joint_limits.q_min", q_min, nan_only=True)
+        check_finite("joint_limits.q_max", q_max, nan_only=True)
+        if np.any(q_min == np.inf) or np.any(q_max == -np.inf):
+            raise ValueError(f"joint_limits: q_min = +inf or q_max = -inf limits nothing; use q_min = -inf, q_max = inf "
+                             f"for no limit, got q_min = {q_min.tolist()}, q_max = {q_max.tolist()}")
+        weight = _weight("joint_limits.weight", weight)
+        softening = _softening("joint_limits.softening", softening)
         active = np.isfinite(q_min) & np.isfinite(q_max)
         if np.any(q_max[active] <= q_min[active]):
             raise ValueError(f"joint limits: need q_min < q_max, got q_min={q_min.tolist()}, q_max={q_max.tolist()}")
@@ -141,8 +171,8 @@ class JointCentring(AbstractSubtask):
         center = np.asarray(center, dtype=float)
         if center.ndim != 1:
             raise ValueError(f"joint centring: center must be a vector, got shape {center.shape}")
-        if not float(weight) >= 0:
-            raise ValueError(f"joint centring: weight must be >= 0, got {weight}")
+        check_finite("joint_centring.center", center)
+        weight = _weight("joint_centring.weight", weight)
         self.center = jnp.asarray(center)
         self.weight = jnp.asarray(float(weight))
 

@@ -37,6 +37,11 @@ STAT_METRICS = ("rms_error", "rms_error_after_transient", "max_error_after_trans
 # (the fingerprint hashes their structure, so a version-2 folder's fingerprint cannot be recomputed)
 MANIFEST_VERSION = 3
 # metric names before version 3, as chunk files of older folders hold them
+# More samples (or a wider chunk) than this is a typo, not a sweep.
+MAX_SAMPLES = 1_000_000_000
+# A chunk's saved trajectories (chunk × n_save points, see trajectory_bytes_per_point) above this
+# do not fit in the memory of any machine this runs on: refused before anything is compiled.
+MAX_CHUNK_BYTES = 8 * 2**30
 _OLD_METRIC_NAMES = {"rms_error_after_4s": "rms_error_after_transient", "max_error_after_4s": "max_error_after_transient",
                      "final_theta_hat": "final_controller_state"}
 
@@ -64,8 +69,42 @@ class SweepConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+            if v > MAX_SAMPLES:
+                raise ValueError(f"{name}: at most {MAX_SAMPLES:_} samples, got {v:_}")
         if not self.controllers:
             raise ValueError("controllers: need at least one controller")
+        width = min(self.chunk, self.samples)
+        n_save = self.run.solver.n_save
+        per_point = trajectory_bytes_per_point(self.run.scenario, self.controllers)
+        need = width * n_save * per_point
+        if need > MAX_CHUNK_BYTES:
+            raise ValueError(
+                f"chunk × solver.n_save: a chunk of {width} samples × {n_save} save points × ~{per_point} bytes per point "
+                f"(every Trajectory array of the widest controller) needs ~{need / 2**30:.1f} GiB, more than the "
+                f"{MAX_CHUNK_BYTES / 2**30:.0f} GiB allowed; lower chunk (at most "
+                f"{max(MAX_CHUNK_BYTES // (n_save * per_point), 0)} here) or solver.n_save")
+
+
+def trajectory_bytes_per_point(scenario, controllers: Mapping[str, AbstractController]) -> int:
+    """A rough size in bytes of one save point of a sample's trajectory under the widest of
+    ``controllers``: every :class:`~hyriso_jax.simulation.Trajectory` array (t, q, q̇, p, s, x,
+    X_d, e, σ_min, μ², the controller state, obstacle distances, valid) plus the solver's saved
+    state (q, q̇, controller state), in float64.  Nothing is computed (the state's shape comes
+    from ``jax.eval_shape``)."""
+    plant = scenario.plant
+    n = plant.n_vars
+    widest = 0
+    for ctrl in controllers.values():
+        try:
+            shapes = jax.eval_shape(ctrl.initial_state, plant)
+            size = sum(int(np.prod(x.shape)) for x in jax.tree.leaves(shapes))
+        except Exception:  # a user controller whose state cannot be shaped without data: assume Θ̂
+            size = plant.structure.n_theta
+        widest = max(widest, size)
+    obs = scenario.obstacles
+    n_dist = 0 if obs is None else len(obs.links) * int(obs.centers.shape[0])
+    floats = (1 + 4 * n + 3 * 2 + 2 + widest + n_dist) + (2 * n + widest)
+    return 8 * floats + 1
 
 
 class SweepError(RuntimeError):

@@ -136,8 +136,11 @@ def make_uncertainty(
     q0h = np.broadcast_to(np.asarray(q0_halfwidth, dtype=float), (robot.n_vars,))
     for field, val in (("q0.halfwidth", q0h), ("disturbance.magnitude_rel", force_rel), ("disturbance.angle", force_angle),
                        ("disturbance.onset", onset_halfwidth), ("obstacles.halfwidth", obstacle_halfwidth)):
-        if np.any(np.asarray(val, dtype=float) < 0):
-            raise UncertaintyError(f"{field}: must be >= 0, got {np.asarray(val).tolist()}")
+        arr = np.asarray(val, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise UncertaintyError(f"{field}: must be finite, got {arr.tolist()}")
+        if np.any(arr < 0):
+            raise UncertaintyError(f"{field}: must be >= 0, got {arr.tolist()}")
     f = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731
     return UncertaintyModel(tuple(names), tuple(codes), f(a), f(b), f(q0h), f(force_rel), f(force_angle),
                             f(onset_halfwidth), f(obstacle_halfwidth))
