@@ -371,7 +371,10 @@ def solver_from_dict(d: Mapping[str, Any], where: str = "solver") -> SolverConfi
     try:
         return solver_config(name, **kw)
     except ConfigError as exc:
-        raise ConfigError(f"{where}: {str(exc).removeprefix('solver: ')}") from None
+        msg = str(exc).removeprefix("solver: ")
+        if msg.startswith("solver.") and where.endswith("solver"):  # it names the field already
+            raise ConfigError(f"{where.removesuffix('solver')}{msg}") from None
+        raise ConfigError(f"{where}: {msg}") from None
 
 
 def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path | None = None) -> RunConfig:
