@@ -103,8 +103,8 @@ def _cmd_run(args) -> int:
 
     rc = load_run(args.config)  # validated before anything is computed or written
     if args.horizon is not None:
-        if args.horizon <= 0:
-            raise SystemExit("hyriso run: error: --horizon must be > 0")
+        if not (args.horizon > 0 and args.horizon < float("inf")):
+            raise SystemExit(f"hyriso run: error: --horizon: expected a finite number > 0, got {args.horizon}")
         rc = with_horizon(rc, args.horizon)
     out = Path(args.out) if args.out else Path("runs") / rc.name
     res = execute(rc)

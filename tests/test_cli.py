@@ -116,10 +116,11 @@ def test_run_missing_file_exit_2(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_run_rejects_non_positive_horizon(tmp_path):
+@pytest.mark.parametrize("horizon", ["-1", "0", "inf", "nan"])
+def test_run_rejects_a_non_positive_or_non_finite_horizon(tmp_path, horizon):
     out = tmp_path / "out"
-    with pytest.raises(SystemExit, match="--horizon must be > 0"):
-        cli.main(["run", str(CONFIGS / "circle_adaptive.toml"), "--out", str(out), "--horizon", "-1"])
+    with pytest.raises(SystemExit, match=r"--horizon: expected a finite number > 0, got"):
+        cli.main(["run", str(CONFIGS / "circle_adaptive.toml"), "--out", str(out), "--horizon", horizon])
     assert not out.exists()
 
 
