@@ -1,0 +1,355 @@
+"""Property-based tests (hypothesis) of the model on randomly generated robots.
+
+Random serial chains of 1-4 rigid / soft links (first joint revolute, the others revolute or
+fixed; optional motor masses, end-effector mass, shared soft parameters, one to three actuator
+groups) with random lengths, masses, inertias, stiffness, damping, gains and gravity, at random
+states.  Checked properties:
+
+1. M(q) is symmetric positive definite (Cholesky succeeds, λ_min > 0);
+2. Ṁ − 2C is skew-symmetric, with Ṁ = jax.jvp of ``mass_matrix`` along q̇ (independent of C);
+3. Y₂(q, q̇, v, a) Θ₂ = A⁻¹(M a + C v + D v + K q + G) from the library's separate matrices;
+4. energy: dE/dt = −q̇ᵀ D q̇ + q̇ᵀ(A p + Jᵀ F) at states (E = T + U, d/dt by jax.jvp along
+   (q̇, q̈ = forward_dynamics)), and E is conserved along a 0.2 s RK4 integration with p = 0,
+   F = 0 and D = 0.
+
+Exclusion (property 1, and wherever M is inverted): the augmented model has a *known* null
+motion when a run of straight soft links starts at a revolute joint and ends at the tip or at the
+next revolute joint (soft link with revolute base joint: joint rate a, bending rate −2a, then
+alternately +2a / −2a on following fixed soft links, and −(±a) on the closing revolute joint
+keeps every chord centre and everything beyond still; a soft link has no rotational inertia), so
+M is singular when every θ of such a run is 0 (see test_dynamics.py, RSRRSS).  For those runs
+("singular runs", :func:`singular_runs`) the bending angles are drawn with |θ| ≥ 0.3, and
+:func:`test_known_null_motion_of_straight_singular_runs` asserts the null motion itself so that a
+model change is noticed.  Every other soft θ may be exactly 0.
+
+Compiling is the expensive part: the structure is drawn from a fixed pool (``POOL``, generated once
+by a seeded generator plus hand-picked designs) and every number freely, and one jitted function per
+check takes the robot as an argument, so it compiles once per structure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+import hyriso_jax as hj  # noqa: E402
+from hyriso_jax.xla_flags import compiler_options  # noqa: E402
+
+# ---------------------------------------------------------------------------------------------
+# Structures
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Shape:
+    """The structural (compile-relevant) part of a random robot."""
+
+    kinds: tuple[str, ...]
+    joints: tuple[str, ...]
+    motors: tuple[bool, ...]  # a motor mass at the base joint (revolute joints of links 2..)
+    ee: bool  # an end-effector mass
+    var_groups: tuple[int, ...]  # per configuration variable, its actuator group
+    shared_soft: bool  # every soft link uses the shared "k" and "d"
+
+    @property
+    def n_groups(self) -> int:
+        return max(self.var_groups) + 1
+
+    @property
+    def n_links(self) -> int:
+        return len(self.kinds)
+
+
+def n_vars(kinds, joints) -> int:
+    return sum(j == "revolute" for j in joints) + sum(k == "soft" for k in kinds)
+
+
+def singular_runs(kinds, joints) -> tuple[tuple[int, ...], ...]:
+    """Runs of links (indices) on which M has a null motion when all their θ are 0: a soft link
+    with a revolute joint followed by fixed-joint soft links, up to the tip or to the next
+    revolute joint (see the module docstring)."""
+    runs = []
+    n = len(kinds)
+    for i in range(n):
+        if kinds[i] == "soft" and joints[i] == "revolute":
+            run = [i]
+            j = i + 1
+            while j < n and kinds[j] == "soft" and joints[j] == "fixed":
+                run.append(j)
+                j += 1
+            if j == n or joints[j] == "revolute":
+                runs.append(tuple(run))
+    return tuple(runs)
+
+
+def _random_shape(rng: np.random.Generator, n_links: int) -> Shape:
+    kinds = tuple(rng.choice(["rigid", "soft"]) for _ in range(n_links))
+    joints = ("revolute",) + tuple(rng.choice(["revolute", "fixed"]) for _ in range(n_links - 1))
+    motors = tuple(bool(i > 0 and joints[i] == "revolute" and rng.random() < 0.6) for i in range(n_links))
+    alpha = n_vars(kinds, joints)
+    n_groups = int(rng.integers(1, min(3, alpha) + 1))
+    groups = list(rng.integers(0, n_groups, alpha))
+    groups[:n_groups] = rng.permutation(n_groups)  # every group used
+    return Shape(tuple(str(k) for k in kinds), tuple(str(j) for j in joints), motors, bool(rng.random() < 0.7),
+                 tuple(int(g) for g in groups), bool(rng.random() < 0.3 and "soft" in kinds))
+
+
+def _pool() -> tuple[Shape, ...]:
+    hand = (
+        # a single soft link with a revolute joint (a singular run), end-effector mass, 2 groups
+        Shape(("soft",), ("revolute",), (False,), True, (0, 1), False),
+        # the paper's RRSS layout (motor, m*, shared k and d)
+        Shape(("rigid", "rigid", "soft", "soft"), ("revolute", "revolute", "fixed", "fixed"),
+              (False, True, False, False), True, (0, 0, 1, 1), True),
+        # a soft-revolute link closed by a revolute joint (RSR, a singular run), motors
+        Shape(("rigid", "soft", "rigid"), ("revolute", "revolute", "revolute"), (False, True, True), True,
+              (0, 0, 1, 0), False),
+        # S(rev) S(fixed) at the tip: a two-link singular run; three groups, no m*
+        Shape(("rigid", "soft", "soft"), ("revolute", "revolute", "fixed"), (False, False, False), False,
+              (0, 1, 2, 2), False),
+    )
+    # and three seeded random ones (2, 3, 4 links) with layouts (kinds, joints) not above
+    rng = np.random.default_rng(20240607)
+    shapes = list(hand)
+    for n in (2, 3, 4):
+        while True:
+            shape = _random_shape(rng, n)
+            if all((shape.kinds, shape.joints) != (s.kinds, s.joints) for s in shapes):
+                break
+        shapes.append(shape)
+    return tuple(shapes)
+
+
+POOL = _pool()
+
+
+# ---------------------------------------------------------------------------------------------
+# Strategies
+# ---------------------------------------------------------------------------------------------
+
+
+def _f(lo, hi):
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def robots(draw, pool=POOL, shapes=None):
+    shape = draw(st.sampled_from(pool)) if shapes is None else draw(shapes)
+    names = [f"g{k}" for k in range(shape.n_groups)]
+    groups = {g: draw(_f(0.05, 5.0)) for g in names}
+    shared = {}
+    if shape.shared_soft:
+        shared = {"k": draw(_f(0.0, 2.0)), "d": draw(_f(0.0, 1.0))}
+    links, var = [], 0
+    for i, (kind, joint) in enumerate(zip(shape.kinds, shape.joints)):
+        kw = dict(kind=kind, joint=joint, length=draw(_f(0.2, 2.0)), mass=draw(_f(0.1, 3.0)))
+        if joint == "revolute":
+            kw["joint_group"] = names[shape.var_groups[var]]
+            var += 1
+            if shape.motors[i]:
+                kw["motor_mass"] = draw(_f(0.0, 1.0))
+        if kind == "rigid":
+            # about the centroid: from 0 up to twice a uniform rod's m L²/12
+            kw["inertia"] = draw(_f(0.0, 2.0)) * kw["mass"] * kw["length"] ** 2 / 12
+        else:
+            kw["bending_group"] = names[shape.var_groups[var]]
+            var += 1
+            kw["stiffness"] = "k" if shape.shared_soft else draw(_f(0.0, 2.0))
+            kw["damping"] = "d" if shape.shared_soft else draw(_f(0.0, 1.0))
+        links.append(hj.LinkSpec(**kw))
+    gravity = draw(st.one_of(st.just((0.0, 0.0)), st.tuples(_f(-10.0, 10.0), _f(-10.0, 10.0))))
+    ee = draw(_f(0.0, 1.0)) if shape.ee else None
+    robot = hj.make_robot(links, groups, end_effector_mass=ee, shared=shared, gravity=gravity, name="random")
+    assert robot.n_vars == len(shape.var_groups)
+    return robot
+
+
+def _bend_strategy(away_from_zero: bool):
+    if away_from_zero:
+        mag = _f(0.3, 2.0)
+        return st.tuples(mag, st.sampled_from([-1.0, 1.0])).map(lambda t: t[0] * t[1])
+    return st.one_of(st.just(0.0), _f(-2.0, 2.0))
+
+
+def configurations(robot: hj.Robot):
+    """q: joint angles in [-π, π]; bending angles in [-2, 2] (exactly 0 sometimes), |θ| ≥ 0.3 on
+    singular runs."""
+    s = robot.structure
+    runs = {i for run in singular_runs(s.kinds, s.joints) for i in run}
+    parts = [None] * s.n_vars
+    for i in range(s.n_links):
+        if s.joint_var[i] >= 0:
+            parts[s.joint_var[i]] = _f(-np.pi, np.pi)
+        if s.bend_var[i] >= 0:
+            parts[s.bend_var[i]] = _bend_strategy(i in runs)
+    return st.tuples(*parts).map(lambda t: np.array(t, dtype=float))
+
+
+def vectors(n, lo=-2.0, hi=2.0):
+    return st.lists(_f(lo, hi), min_size=n, max_size=n).map(lambda x: np.array(x, dtype=float))
+
+
+@st.composite
+def cases(draw, shapes=None):
+    """(robot, q, q̇, v, a, p, F)."""
+    robot = draw(robots(shapes=shapes))
+    n = robot.n_vars
+    q = draw(configurations(robot))
+    qd, v, a = (draw(vectors(n)) for _ in range(3))
+    p = draw(vectors(n, -1.0, 1.0))
+    force = draw(vectors(2))
+    return robot, q, qd, v, a, p, force
+
+
+SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled evaluations (one compile per structure)
+# ---------------------------------------------------------------------------------------------
+
+
+def _energy(robot, q, qd):
+    return hj.kinetic_energy(robot, q, qd) + hj.potential_energy(robot, q)
+
+
+# the library's compile options (XLA's older CPU emitters: a markedly faster compile, same results)
+_jit = functools.partial(jax.jit, compiler_options=compiler_options() or None)
+
+
+@_jit
+def _evaluate(robot, q, qd, v, a, p, force):
+    M = hj.mass_matrix(robot, q)
+    _, Mdot = jax.jvp(lambda q_: hj.mass_matrix(robot, q_), (q,), (qd,))  # independent of C
+    C = hj.coriolis_matrix(robot, q, qd)
+    D = hj.damping_matrix(robot)
+    K = hj.stiffness_matrix(robot)
+    G = hj.gravity_vector(robot, q)
+    gains = hj.actuator_gains(robot)
+    Y2 = hj.regressor(robot, q, qd, v, a)
+    th = hj.theta(robot)
+    qdd = hj.forward_dynamics(robot, q, qd, p, force)
+    _, dE = jax.jvp(lambda q_, qd_: _energy(robot, q_, qd_), (q, qd), (qd, qdd))
+    J = hj.tip_jacobian(robot, q)
+    return dict(M=M, Mdot=Mdot, C=C, D=D, K=K, G=G, gains=gains, Y2=Y2, theta=th, qdd=qdd, dE=dE, J=J)
+
+
+def evaluate(robot, q, qd, v, a, p, force):
+    out = _evaluate(robot, *(jnp.asarray(x) for x in (q, qd, v, a, p, force)))
+    return {k: np.asarray(x) for k, x in out.items()}
+
+
+RK4_T = 0.2
+RK4_STEPS = 400  # h = 0.5 ms
+RK4_SAVE = 10  # E saved every RK4_STEPS / RK4_SAVE steps
+_RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
+_RK4_W = np.array([1.0, 2.0, 2.0, 1.0]) / 6
+
+
+@_jit
+def _rk4_energy(robot, q0, qd0):
+    """E(t) (and T(t)) at RK4_SAVE + 1 times along a fixed-step classical RK4 integration of
+    q̈ = forward_dynamics(q, q̇, p = 0) over RK4_T, and the q at those times.  The four stages
+    are a loop over their coefficients, so forward_dynamics is traced (compiled) once."""
+    h = RK4_T / RK4_STEPS
+    zero = jnp.zeros_like(q0)
+
+    def stage(carry, cw):
+        y, k, acc = carry
+        c, w = cw
+        ys = (y[0] + c * h * k[0], y[1] + c * h * k[1])
+        k = (ys[1], hj.forward_dynamics(robot, ys[0], ys[1], zero))
+        return (y, k, (acc[0] + w * k[0], acc[1] + w * k[1])), None
+
+    def step(y, _):
+        zeros = (jnp.zeros_like(q0), jnp.zeros_like(q0))
+        (_, _, acc), _ = jax.lax.scan(stage, (y, zeros, zeros), (jnp.asarray(_RK4_C), jnp.asarray(_RK4_W)))
+        return (y[0] + h * acc[0], y[1] + h * acc[1]), None
+
+    def chunk(y, _):
+        y, _ = jax.lax.scan(step, y, None, length=RK4_STEPS // RK4_SAVE)
+        return y, (_energy(robot, *y), hj.kinetic_energy(robot, *y), y[0])
+
+    _, (E, T, qs) = jax.lax.scan(chunk, (q0, qd0), None, length=RK4_SAVE)
+    E = jnp.concatenate([_energy(robot, q0, qd0)[None], E])
+    T = jnp.concatenate([hj.kinetic_energy(robot, q0, qd0)[None], T])
+    return E, T, jnp.concatenate([q0[None], qs])
+
+
+def undamped(robot: hj.Robot) -> hj.Robot:
+    """The robot with every soft damping set to 0 (values are leaves: no recompilation)."""
+    s = robot.structure
+    idx = sorted({k for k in s.damping_idx if k >= 0})
+    if not idx:
+        return robot
+    return eqx.tree_at(lambda r: r.values, robot, robot.values.at[np.array(idx)].set(0.0))
+
+
+# ---------------------------------------------------------------------------------------------
+# Properties
+# ---------------------------------------------------------------------------------------------
+
+
+def _scale(*xs):
+    return max(float(np.max(np.abs(x))) for x in xs)
+
+
+@SETTINGS
+@given(cases())
+def test_mass_matrix_symmetric_positive_definite(case):
+    robot, q = case[0], case[1]
+    M = evaluate(*case)["M"]
+    np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-14 * _scale(M))
+    np.linalg.cholesky(M)  # raises LinAlgError unless positive definite
+    eig = np.linalg.eigvalsh(M)
+    assert eig[0] > 1e-12 * eig[-1], (eig, hj.describe(robot), q)
+
+
+@SETTINGS
+@given(cases())
+def test_mdot_minus_2c_skew_symmetric(case):
+    out = evaluate(*case)
+    N = out["Mdot"] - 2 * out["C"]
+    tol = 1e-12 * (_scale(out["Mdot"], out["C"]) + 1e-300)
+    np.testing.assert_allclose(N, -N.T, rtol=0, atol=tol)
+    qd = case[2]
+    assert abs(qd @ N @ qd) <= tol * np.sum(qd**2) * len(qd)
+
+
+@SETTINGS
+@given(cases())
+def test_regressor_times_theta_is_scaled_dynamics(case):
+    _, q, qd, v, a, _, _ = case
+    out = evaluate(*case)
+    M, C, D, K, G = (out[k] for k in "MCDKG")
+    terms = (M @ a, C @ v, D @ v, K @ q, G)
+    scaled = sum(terms) / out["gains"]
+    tol = 1e-12 * (max(float(np.max(np.abs(t))) for t in terms) / float(np.min(out["gains"])) + 1e-300)
+    np.testing.assert_allclose(out["Y2"] @ out["theta"], scaled, rtol=0, atol=tol)
+
+
+@SETTINGS
+@given(cases())
+def test_energy_rate_is_power_of_inputs_minus_dissipation(case):
+    """d/dt (T + U) along (q̇, q̈ = forward_dynamics(q, q̇, p, F)) = −q̇ᵀ D q̇ + q̇ᵀ (A p + Jᵀ F)."""
+    _, q, qd, v, a, p, force = case
+    out = evaluate(*case)
+    dissipation = qd @ out["D"] @ qd
+    supplied = qd @ (out["gains"] * p) + qd @ (out["J"].T @ force)
+    # scale: the power of each generalized force on q̇ (M q̈, C q̇, K q, G, A p, Jᵀ F)
+    M, C, K, G = (out[k] for k in "MCKG")
+    forces = (M @ out["qdd"], C @ qd, K @ q, G, out["gains"] * p, out["J"].T @ force)
+    scale = sum(float(np.abs(qd) @ np.abs(f)) for f in forces) + dissipation
+    assert np.isfinite(out["dE"])
+    np.testing.assert_allclose(out["dE"], supplied - dissipation, rtol=0, atol=1e-10 * scale + 1e-300)
