@@ -251,18 +251,16 @@ def evaluate(robot, q, qd, v, a, p, force):
 
 
 RK4_T = 0.2
-RK4_STEPS = 400  # h = 0.5 ms
-RK4_SAVE = 10  # E saved every RK4_STEPS / RK4_SAVE steps
+RK4_STEPS = 800  # h = 0.25 ms over RK4_T; the comparison run has h = 0.5 ms (the same program)
 _RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
 _RK4_W = np.array([1.0, 2.0, 2.0, 1.0]) / 6
 
 
 @_jit
-def _rk4_energy(robot, q0, qd0):
-    """E(t) (and T(t)) at RK4_SAVE + 1 times along a fixed-step classical RK4 integration of
-    q̈ = forward_dynamics(q, q̇, p = 0) over RK4_T, and the q at those times.  The four stages
-    are a loop over their coefficients, so forward_dynamics is traced (compiled) once."""
-    h = RK4_T / RK4_STEPS
+def _rk4_energy(robot, q0, qd0, h):
+    """(E, T, q) at the RK4_STEPS + 1 times of a fixed-step (``h``, traced) classical RK4
+    integration of q̈ = forward_dynamics(q, q̇, p = 0).  The four stages are a loop over their
+    coefficients, so forward_dynamics is traced (compiled) once."""
     zero = jnp.zeros_like(q0)
 
     def stage(carry, cw):
@@ -273,18 +271,19 @@ def _rk4_energy(robot, q0, qd0):
         return (y, k, (acc[0] + w * k[0], acc[1] + w * k[1])), None
 
     def step(y, _):
-        zeros = (jnp.zeros_like(q0), jnp.zeros_like(q0))
+        zeros = (zero, zero)
         (_, _, acc), _ = jax.lax.scan(stage, (y, zeros, zeros), (jnp.asarray(_RK4_C), jnp.asarray(_RK4_W)))
-        return (y[0] + h * acc[0], y[1] + h * acc[1]), None
-
-    def chunk(y, _):
-        y, _ = jax.lax.scan(step, y, None, length=RK4_STEPS // RK4_SAVE)
+        y = (y[0] + h * acc[0], y[1] + h * acc[1])
         return y, (_energy(robot, *y), hj.kinetic_energy(robot, *y), y[0])
 
-    _, (E, T, qs) = jax.lax.scan(chunk, (q0, qd0), None, length=RK4_SAVE)
+    _, (E, T, qs) = jax.lax.scan(step, (q0, qd0), None, length=RK4_STEPS)
     E = jnp.concatenate([_energy(robot, q0, qd0)[None], E])
     T = jnp.concatenate([hj.kinetic_energy(robot, q0, qd0)[None], T])
     return E, T, jnp.concatenate([q0[None], qs])
+
+
+def rk4_energy(robot, q0, qd0, h):
+    return tuple(np.asarray(x) for x in _rk4_energy(robot, jnp.asarray(q0), jnp.asarray(qd0), h))
 
 
 def undamped(robot: hj.Robot) -> hj.Robot:
@@ -353,3 +352,67 @@ def test_energy_rate_is_power_of_inputs_minus_dissipation(case):
     scale = sum(float(np.abs(qd) @ np.abs(f)) for f in forces) + dissipation
     assert np.isfinite(out["dE"])
     np.testing.assert_allclose(out["dE"], supplied - dissipation, rtol=0, atol=1e-10 * scale + 1e-300)
+
+
+@settings(SETTINGS, max_examples=10)
+@given(cases())
+def test_energy_conserved_without_damping_and_inputs(case):
+    """p = 0, F = 0, D = 0: T + U is constant along a 0.2 s RK4 integration of forward_dynamics.
+
+    The drift (max |E(t) − E(0)|, measured against max T, since E trades between T and U) is
+    RK4's truncation error: below 1e-10 max T, or falling at least 6× (4th order: 16×) from
+    h = 0.5 ms to h = 0.25 ms and then below 1e-6 max T.  A model error (e.g. a wrong C or G)
+    would leave a drift that does not vanish with h."""
+    robot, q0, qd0 = undamped(case[0]), case[1], case[2]
+    h = RK4_T / RK4_STEPS
+    E, T, qs = rk4_energy(robot, q0, qd0, h)
+    E2, _, qs2 = rk4_energy(robot, q0, qd0, 2 * h)
+    half = RK4_STEPS // 2 + 1  # E2[:half] spans [0, RK4_T]
+    s = robot.structure
+    for run in singular_runs(s.kinds, s.joints):  # stay away from the known singularity (docstring)
+        bends = [s.bend_var[i] for i in run]
+        assume(np.min(np.max(np.abs(qs[:, bends]), axis=1)) > 0.1)
+        assume(np.min(np.max(np.abs(qs2[:half, bends]), axis=1)) > 0.1)
+    assert np.all(np.isfinite(E)), E
+    scale = np.max(T) + 1e-300
+    drift, drift2 = np.max(np.abs(E - E[0])), np.max(np.abs(E2[:half] - E2[0]))
+    info = (drift / scale, drift2 / scale, hj.describe(robot))
+    assert drift <= 1e-10 * scale or (drift <= drift2 / 6 and drift <= 1e-6 * scale), info
+
+
+SINGULAR_POOL = tuple(shape for shape in POOL if singular_runs(shape.kinds, shape.joints))
+
+
+def null_motion(structure) -> np.ndarray:
+    """The predicted null motion of M when every θ on the singular runs is 0: per run, joint rate
+    1 and bending −2 on its first link, bending ±2 (alternating) on the following fixed soft links,
+    and the closing revolute joint cancels the run's net rotation (sums over runs)."""
+    s = structure
+    out = np.zeros(s.n_vars)
+    for run in singular_runs(s.kinds, s.joints):
+        out[s.joint_var[run[0]]] += 1.0
+        rate = 1.0  # the absolute orientation rate at the current point of the run
+        for i in run:
+            out[s.bend_var[i]] += -2.0 * rate
+            rate = -rate
+        after = run[-1] + 1
+        if after < s.n_links:
+            out[s.joint_var[after]] += -rate
+    return out
+
+
+@settings(SETTINGS, max_examples=12)
+@given(cases(shapes=st.sampled_from(SINGULAR_POOL)))
+def test_known_null_motion_of_straight_singular_runs(case):
+    """Documents the excluded designs (module docstring): with θ = 0 on every singular run, M has
+    the predicted null motion (if the model changes so that it does not, revise the exclusion)."""
+    robot, q = case[0], case[1].copy()
+    s = robot.structure
+    runs = singular_runs(s.kinds, s.joints)
+    q[[s.bend_var[i] for run in runs for i in run]] = 0.0
+    out = evaluate(robot, q, *case[2:])
+    M, n = out["M"], null_motion(s)
+    assert np.max(np.abs(M @ n)) <= 1e-12 * _scale(M) * np.max(np.abs(n))
+    # one null direction per run (the runs' motions are independent)
+    eig = np.linalg.eigvalsh(M)
+    assert np.sum(eig <= 1e-12 * eig[-1]) == len(runs), eig
