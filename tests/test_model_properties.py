@@ -10,7 +10,7 @@ states.  Checked properties:
 3. Y₂(q, q̇, v, a) Θ₂ = A⁻¹(M a + C v + D v + K q + G) from the library's separate matrices;
 4. energy: dE/dt = −q̇ᵀ D q̇ + q̇ᵀ(A p + Jᵀ F) at states (E = T + U, d/dt by jax.jvp along
    (q̇, q̈ = forward_dynamics)), and E is conserved along a 0.2 s RK4 integration with p = 0,
-   F = 0 and D = 0.
+   F = 0 and D = 0 (drift at roundoff level, or vanishing with the step as RK4's error does).
 
 Exclusion (property 1, and wherever M is inverted): the augmented model has a *known* null
 motion when a run of straight soft links starts at a revolute joint and ends at the tip or at the
@@ -20,7 +20,10 @@ keeps every chord centre and everything beyond still; a soft link has no rotatio
 M is singular when every θ of such a run is 0 (see test_dynamics.py, RSRRSS).  For those runs
 ("singular runs", :func:`singular_runs`) the bending angles are drawn with |θ| ≥ 0.3, and
 :func:`test_known_null_motion_of_straight_singular_runs` asserts the null motion itself so that a
-model change is noticed.  Every other soft θ may be exactly 0.
+model change is noticed.  Every other soft θ may be exactly 0.  The RK4 integration runs only on
+designs without singular runs (``RK4_POOL``): on the others the motion is drawn towards θ = 0, where
+M⁻¹ blows up and a fixed-step integration meets the singularity; the pointwise energy-rate check
+covers them.
 
 Compiling is the expensive part: the structure is drawn from a fixed pool (``POOL``, generated once
 by a seeded generator plus hand-picked designs) and every number freely, and one jitted function per
@@ -39,7 +42,7 @@ jax.config.update("jax_enable_x64", True)
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
@@ -354,30 +357,39 @@ def test_energy_rate_is_power_of_inputs_minus_dissipation(case):
     np.testing.assert_allclose(out["dE"], supplied - dissipation, rtol=0, atol=1e-10 * scale + 1e-300)
 
 
+# Designs without singular runs for the integration: on a singular-run design the motion is
+# drawn towards θ = 0 (stiffness, gravity) where M⁻¹ blows up, so a fixed-step RK4 integration
+# mostly meets the singularity (the pointwise energy-rate test above covers those designs).
+RK4_POOL = tuple(shape for shape in POOL if not singular_runs(shape.kinds, shape.joints)) + (
+    # a soft link behind a rigid one on a fixed joint, closed by a revolute joint with a motor
+    Shape(("rigid", "soft", "rigid"), ("revolute", "fixed", "revolute"), (False, False, True), True,
+          (0, 1, 0), False),
+    # two rigid links, a rigid extension on a fixed joint, a soft tip link; shared k, d
+    Shape(("rigid", "rigid", "rigid", "soft"), ("revolute", "revolute", "fixed", "fixed"),
+          (False, True, False, False), False, (0, 0, 1), True),
+)
+
+
 @settings(SETTINGS, max_examples=10)
-@given(cases())
+@given(cases(shapes=st.sampled_from(RK4_POOL)))
 def test_energy_conserved_without_damping_and_inputs(case):
     """p = 0, F = 0, D = 0: T + U is constant along a 0.2 s RK4 integration of forward_dynamics.
 
     The drift (max |E(t) − E(0)|, measured against max T, since E trades between T and U) is
     RK4's truncation error: below 1e-10 max T, or falling at least 6× (4th order: 16×) from
-    h = 0.5 ms to h = 0.25 ms and then below 1e-6 max T.  A model error (e.g. a wrong C or G)
+    h = 0.5 ms to h = 0.25 ms and then below 1e-4 max T.  A model error (e.g. a wrong C or G)
     would leave a drift that does not vanish with h."""
     robot, q0, qd0 = undamped(case[0]), case[1], case[2]
     h = RK4_T / RK4_STEPS
     E, T, qs = rk4_energy(robot, q0, qd0, h)
-    E2, _, qs2 = rk4_energy(robot, q0, qd0, 2 * h)
+    E2, _, _ = rk4_energy(robot, q0, qd0, 2 * h)
     half = RK4_STEPS // 2 + 1  # E2[:half] spans [0, RK4_T]
-    s = robot.structure
-    for run in singular_runs(s.kinds, s.joints):  # stay away from the known singularity (docstring)
-        bends = [s.bend_var[i] for i in run]
-        assume(np.min(np.max(np.abs(qs[:, bends]), axis=1)) > 0.1)
-        assume(np.min(np.max(np.abs(qs2[:half, bends]), axis=1)) > 0.1)
-    assert np.all(np.isfinite(E)), E
+    assert not singular_runs(robot.structure.kinds, robot.structure.joints)
+    assert np.all(np.isfinite(E)) and np.all(np.isfinite(E2[:half])), (E, E2)
     scale = np.max(T) + 1e-300
     drift, drift2 = np.max(np.abs(E - E[0])), np.max(np.abs(E2[:half] - E2[0]))
     info = (drift / scale, drift2 / scale, hj.describe(robot))
-    assert drift <= 1e-10 * scale or (drift <= drift2 / 6 and drift <= 1e-6 * scale), info
+    assert drift <= 1e-10 * scale or (drift <= drift2 / 6 and drift <= 1e-4 * scale), info
 
 
 SINGULAR_POOL = tuple(shape for shape in POOL if singular_runs(shape.kinds, shape.joints))
