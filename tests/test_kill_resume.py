@@ -55,7 +55,7 @@ def test_sigkill_and_resume_is_bit_identical(tmp_path):
 
     rng = random.Random(int(time.time()))
     killed, t_first, n_before = False, None, 0
-    for attempt in range(4):
+    for _attempt in range(4):
         if b.exists():
             shutil.rmtree(b)
         t0 = time.monotonic()
