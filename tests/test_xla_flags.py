@@ -158,10 +158,10 @@ def test_entry_points_compile_with_the_options(monkeypatch):
     """The decorated entry points hand ``compiler_options()`` to XLA (an option XLA does not
     know makes the compile fail), chosen at the first call, not at import."""
     import hyriso_jax as hj
-    from hyriso_jax import batch, runner, tune
+    from hyriso_jax import batch, objective, runner, tune
 
-    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, tune._loss_jit, tune._value_and_grad,
-               tune._nominal_terms_jit):
+    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, objective._loss_jit,
+               objective._value_and_grad, tune._nominal_terms_jit):
         assert isinstance(fn, xla_flags._FilterJit), fn
     monkeypatch.setattr(xla_flags, "compiler_options", lambda: {"xla_cpu_no_such_option": True})
     f = xla_flags.filter_jit(lambda x, n: x * n)
