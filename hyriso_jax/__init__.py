@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"  # 0.2: controllers, references, subtasks, disturbances and solvers as types
 
 # The public names, per submodule (edit a submodule's list when its exports change).
 _EXPORTS: dict[str, list[str]] = {
