@@ -121,6 +121,19 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def remove_stale_temporaries(folder: Path) -> int:
+    """Delete the temporary files that :func:`atomic_write_bytes` leaves in ``folder`` when its
+    process is killed mid-write (``.NAME.XXXX.tmp``; the file NAME itself was never replaced, so
+    nothing finished is lost).  Returns how many were removed.  Call it only when no other process
+    writes into ``folder``."""
+    n = 0
+    for tmp in Path(folder).glob(".*.tmp"):
+        if tmp.is_file():
+            tmp.unlink()
+            n += 1
+    return n
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 

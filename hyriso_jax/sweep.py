@@ -27,7 +27,7 @@ from .controllers import AbstractController
 from .metrics import status_name
 from .plotting import save_ecdf
 from .programs import ProgramCache
-from .runner import RunConfig, atomic_write_bytes, atomic_write_text, solver_name, to_jsonable
+from .runner import RunConfig, atomic_write_bytes, atomic_write_text, remove_stale_temporaries, solver_name, to_jsonable
 from .simulation import resolve_solver
 from .uncertainty import UncertaintyModel
 
@@ -224,6 +224,8 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
     if programs is not None and not isinstance(programs, ProgramCache):
         programs = ProgramCache(programs)
     _prepare(out, cfg, upgrade)
+    for folder in (out, out / "chunks"):  # what a killed run was writing when it died
+        remove_stale_temporaries(folder)
     plan = chunk_plan(cfg.samples, cfg.chunk)
     todo = [(s, e) for s, e in plan if not _chunk_path(out, s, e).exists()]
     done0 = cfg.samples - sum(e - s for s, e in todo)

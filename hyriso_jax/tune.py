@@ -53,7 +53,7 @@ from .objective import (  # noqa: F401
     solve_costs,
 )
 from .plotting import save_ecdf
-from .runner import RunConfig, atomic_write_bytes, atomic_write_text, to_jsonable
+from .runner import RunConfig, atomic_write_bytes, atomic_write_text, remove_stale_temporaries, to_jsonable
 from .simulation import Scenario
 from .sweep import SweepConfig, load_results, run_sweep
 from .xla_flags import filter_jit
@@ -204,6 +204,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     state = {"z": z0, "opt_state": optimizer.init(z0), "best_z": z0}
     meta = {"fingerprint": fp, "step": 0, "history": [], "best_loss": math.inf, "best_step": -1, "name": cfg.name}
     ckpt = out / "checkpoint.npz"
+    remove_stale_temporaries(out)  # a checkpoint a killed run was writing when it died
     if ckpt.exists():
         state_c, meta_c = _load_checkpoint(ckpt, state)
         if meta_c.get("fingerprint") != fp:

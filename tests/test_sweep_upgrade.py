@@ -60,3 +60,13 @@ def test_a_legacy_folder_of_another_sweep_is_refused_even_with_upgrade(tmp_path)
     _make_legacy(tmp_path)
     with pytest.raises(SweepError, match="holds a different sweep"):
         run_sweep(_cfg(seed=1), tmp_path, progress=False, report=False, upgrade=True)
+
+
+def test_a_resumed_sweep_removes_what_a_killed_write_left(tmp_path):
+    run_sweep(_cfg(), tmp_path, progress=False, max_chunks=1, report=False)
+    stale = tmp_path / "chunks" / ".chunk_00000002_00000004.npz.k1ll3d.tmp"  # as atomic_write_bytes names it
+    stale.write_bytes(b"half a chunk")
+    run_sweep(_cfg(), tmp_path, progress=False, report=False)
+    assert not stale.exists()
+    assert sorted(p.name for p in (tmp_path / "chunks").iterdir()) == [
+        "chunk_00000000_00000002.npz", "chunk_00000002_00000004.npz"]
