@@ -323,9 +323,12 @@ def test_mass_matrix_symmetric_positive_definite(case):
 def test_mdot_minus_2c_skew_symmetric(case):
     out = evaluate(*case)
     N = out["Mdot"] - 2 * out["C"]
-    tol = 1e-12 * (_scale(out["Mdot"], out["C"]) + 1e-300)
-    np.testing.assert_allclose(N, -N.T, rtol=0, atol=tol)
     qd = case[2]
+    # Ṁ and C are linear in q̇ with coefficients ∂M/∂q of the size of M (angles are O(1)), so
+    # |M|·|q̇| is the scale of their roundoff, also when Ṁ and C themselves vanish.
+    scale = _scale(out["Mdot"], out["C"]) + _scale(out["M"]) * float(np.max(np.abs(qd)))
+    tol = 1e-12 * (scale + 1e-300)
+    np.testing.assert_allclose(N, -N.T, rtol=0, atol=tol)
     assert abs(qd @ N @ qd) <= tol * np.sum(qd**2) * len(qd)
 
 
@@ -337,7 +340,10 @@ def test_regressor_times_theta_is_scaled_dynamics(case):
     M, C, D, K, G = (out[k] for k in "MCDKG")
     terms = (M @ a, C @ v, D @ v, K @ q, G)
     scaled = sum(terms) / out["gains"]
-    tol = 1e-12 * (max(float(np.max(np.abs(t))) for t in terms) / float(np.min(out["gains"])) + 1e-300)
+    # the roundoff scale: |M||a| + |C||v| + ... (not |M a + ...|, which may cancel to 0)
+    bound = np.abs(M) @ np.abs(a) + np.abs(C) @ np.abs(v) + np.abs(D) @ np.abs(v) \
+        + np.abs(K) @ np.abs(q) + np.abs(G)
+    tol = 1e-12 * (float(np.max(bound)) / float(np.min(out["gains"])) + 1e-300)
     np.testing.assert_allclose(out["Y2"] @ out["theta"], scaled, rtol=0, atol=tol)
 
 
