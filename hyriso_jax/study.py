@@ -10,6 +10,9 @@ needs failed, i.e. status ≠ 0 or an undefined metric):
 * not reproduced — every f_k < 0.5 (``FAILS``);
 * partly — anything between.
 
+Each claim also records the same rule applied to every condition alone (``condition_verdicts``):
+a merged "partly" can hide a condition that fails on every plant.
+
 With one sample (the nominal plant) f_k ∈ {0, 1} and the verdicts are exactly those of
 :func:`hyriso_jax.paper.judge_claims` (tested).  The conditions:
 
@@ -116,9 +119,11 @@ def _rates(t: Mapping[str, np.ndarray]) -> dict:
 
 
 def _claim(key, statement, conditions: dict[str, np.ndarray], evidence: dict, text: str) -> dict:
+    """The claim's record: ``conditions`` the fraction f_k per condition, ``condition_verdicts``
+    the rule applied to each condition alone (``verdict([f_k])``), ``verdict`` the merged one."""
     fr = {k: _frac(v) for k, v in conditions.items()}
     return {"key": key, "statement": statement, "verdict": verdict(list(fr.values())), "conditions": fr,
-            "evidence": evidence, "text": text}
+            "condition_verdicts": {k: verdict([f]) for k, f in fr.items()}, "evidence": evidence, "text": text}
 
 
 def judge_a(t: Table) -> dict:
