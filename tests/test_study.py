@@ -96,6 +96,11 @@ def test_claim_b_holds_fails_partial():
     part = study.judge_b(und, tab(adaptive={k: 5 * BASE}, robust={k: mixed * BASE}))
     assert (holds["verdict"], fails["verdict"], part["verdict"]) == (REPRO, NOT, PARTLY)
     assert part["conditions"]["robust degrades <= 2x"] == pytest.approx(0.5)
+    # each condition judged alone by the same thresholds: the merged "partly" comes from one condition
+    assert part["condition_verdicts"] == {"robust degrades <= 2x": PARTLY, "adaptive degrades >= 2x": REPRO,
+                                          "robust below adaptive with F": REPRO}
+    assert fails["condition_verdicts"] == {"robust degrades <= 2x": NOT, "adaptive degrades >= 2x": NOT,
+                                           "robust below adaptive with F": NOT}
     assert holds["evidence"]["median_degradation_adaptive"] == pytest.approx(5.0)
     with pytest.raises(ValueError, match="different samples"):
         study.judge_b(und, tab(adaptive={k: BASE[:3]}, robust={k: BASE[:3]}))
@@ -332,3 +337,189 @@ def test_quick_writes_everything(tmp_path, monkeypatch):
     for p in res["parts"]:
         assert (out / "sweeps" / p["name"] / "summary.json").is_file(), p["name"]
     assert res["wall_s"] > 0
+    for k in ("gain_ratio", "fixed_gains", "ahat", "centring"):
+        assert k in res["failure_mechanisms"], k
+    assert "## Errata on the paper" in md and "## Why the adaptive controller fails on some plants" in md
+    check_report(out)
+
+
+# --- the report's numbers, recomputed from the sweeps' chunk files with numpy alone ---------------
+
+STUDY_N1000 = ROOT / "benchmarks" / "reproduction_study_n1000"
+_OLD_NAMES = {"rms_error_after_4s": "rms_error_after_transient"}  # chunk files of before manifest version 3
+
+
+def sweep_arrays(folder):
+    """A sweep folder's chunk files (np.load only), concatenated in sample order."""
+    files = sorted((Path(folder) / "chunks").glob("chunk_*.npz"))
+    assert files, folder
+    parts = [dict(np.load(f)) for f in files]
+    out = {}
+    for k in parts[0]:
+        head, _, m = k.rpartition("/")
+        out[f"{head}/{_OLD_NAMES.get(m, m)}" if head else k] = np.concatenate([p[k] for p in parts])
+    np.testing.assert_array_equal(out["index"], np.arange(out["index"].size))
+    return out
+
+
+def rule(f):
+    """The verdict thresholds of hyriso_jax.study (≥ 0.9 / < 0.5), applied to one fraction."""
+    return REPRO if f >= 0.9 else NOT if f < 0.5 else PARTLY
+
+
+def md_rows(md, first=None, second=None):
+    """The cells of every markdown table row (optionally: whose first / second cell is given)."""
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in md.splitlines() if line.startswith("|")]
+    return [r for r in rows if (first is None or r[0] == first) and (second is None or (len(r) > 1 and r[1] == second))]
+
+
+def recomputed_conditions(sw, tag):
+    """Claims (a) and (b) per sample, from the circle sweeps of ``tag`` (a failed run counts against)."""
+    K = "rms_error_after_transient"
+    c, f = sw(f"{tag}_circle"), sw(f"{tag}_circle_F")
+
+    def ok(x, ctrl):
+        return (x[f"{ctrl}/status"] == 0) & np.isfinite(x[f"{ctrl}/{K}"])
+
+    both = ok(c, "adaptive") & ok(c, "robust")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = c[f"robust/{K}"] / c[f"adaptive/{K}"]
+        g_r = f[f"robust/{K}"] / c[f"robust/{K}"]
+        g_a = f[f"adaptive/{K}"] / c[f"adaptive/{K}"]
+    return {"ratio in [1/2, 2]": both & (ratio >= 0.5) & (ratio <= 2),
+            "ratio in [1/4, 4]": both & (ratio >= 0.25) & (ratio <= 4),
+            "robust degrades <= 2x": ok(c, "robust") & ok(f, "robust") & (g_r <= 2),
+            "adaptive degrades >= 2x": ok(c, "adaptive") & ok(f, "adaptive") & (g_a >= 2),
+            "robust below adaptive with F": ok(f, "robust") & ok(f, "adaptive") & (f[f"robust/{K}"] < f[f"adaptive/{K}"])}
+
+
+def check_report(out):
+    """REPORT.md and results.json of a study folder against the sweeps' chunks: the per-condition
+    claims table, n and failures of the feed-forward, entry and gain ablation rows, the failure
+    rate per bin of a₂/a₁ and the fixed-gain sweeps."""
+    out = Path(out)
+    md = (out / "REPORT.md").read_text()
+    res = json.loads((out / "results.json").read_text())
+    cache = {}
+
+    def sw(name):
+        if name not in cache:
+            cache[name] = sweep_arrays(out / "sweeps" / name)
+        return cache[name]
+
+    # per-condition fractions and verdicts, in the table and in results.json
+    for col, tag in enumerate(("nominal", "pm20", "pm50")):
+        claims = {c["key"]: c for c in res["claims"][tag]}
+        for cond, holds in recomputed_conditions(sw, tag).items():
+            f = float(np.mean(holds))
+            row = md_rows(md, second=cond)
+            assert len(row) == 1, cond
+            assert row[0][2 + col] == f"{f:.1%} ({rule(f)})", (tag, cond, row[0])
+            claim = claims["a" if cond.startswith("ratio") else "b"]
+            assert claim["conditions"][cond] == pytest.approx(f, abs=1e-15)
+            assert claim["condition_verdicts"][cond] == rule(f)
+        for key in ("a", "b"):  # the merged verdict, from the recomputed fractions
+            fr = [float(np.mean(v)) for k, v in recomputed_conditions(sw, tag).items() if k.startswith("ratio") == (key == "a")]
+            merged = REPRO if min(fr) >= 0.9 else NOT if max(fr) < 0.5 else PARTLY
+            assert claims[key]["verdict"] == merged
+    merged = [r for r in md_rows(md) if len(r) > 1 and r[1].startswith("**merged**")]
+    assert len(merged) == len(res["claims"]["nominal"])
+    for k in (0, 1):
+        assert merged[k][2:5] == [f"**{res['claims'][t][k]['verdict']}**" for t in ("nominal", "pm20", "pm50")]
+
+    # n and failures per ablation row: n = plants on which both runs succeeded
+    def fail(x, ctrl):
+        return x[f"{ctrl}/status"] != 0
+
+    Na = res["ablation_samples"]
+    labels = {}
+    for folder in sorted((out / "sweeps").glob("abl_gains_*")):
+        cfg = json.loads((folder / "manifest.json").read_text())["config"]
+        for ctrl in ("adaptive", "robust"):
+            labels.setdefault((ctrl, cfg[ctrl][0]), folder.name)
+    checked = 0
+    for (ctrl, label), part in labels.items():
+        if not label.startswith(("lam", "ks")):
+            continue
+        x, y = sw(part), sw(labels[(ctrl, "paper")])
+        n = int((~fail(x, ctrl) & ~fail(y, ctrl)).sum())
+        row = md_rows(md, first=f"{ctrl} {label}")
+        assert len(row) == 1 and row[0][1] == f"{n} / {Na}", (ctrl, label, row)
+        assert row[0][-1] == f"{fail(x, ctrl).mean():.1%} / {fail(y, ctrl).mean():.1%}"
+        checked += 1
+    assert checked == 8
+    ff, scaled, phys = sw("abl_ff_off"), sw("abl_entry_scaled"), sw("pm20_circle_F")
+    rows = [r for r in md_rows(md) if r[0] in ("adaptive", "robust") and len(r) in (5, 6) and "→" in r[2]]
+    assert [r[0] for r in rows] == ["adaptive", "robust"] * 2  # the feed-forward table, then the entry table
+    for k, ctrl in enumerate(("adaptive", "robust")):
+        base = sw(labels[(ctrl, "paper")])
+        f_ff, f_base, f_sc, f_ph = fail(ff, ctrl), fail(base, ctrl), fail(scaled, ctrl), fail(phys, ctrl)[:Na]
+        assert rows[k][1] == f"{int((~f_ff & ~f_base).sum())} / {Na}"
+        assert rows[k][5] == f"{f_ff.mean():.1%} / {f_base.mean():.1%}"
+        assert rows[2 + k][1] == f"{int((~f_sc & ~f_ph).sum())} / {Na}"
+        assert rows[2 + k][4] == f"{f_ph.mean():.1%} / {f_sc.mean():.1%}"
+
+    # the adaptive failures against a₂/a₁: the sampled gains are the chunks' params
+    names = json.loads((out / "sweeps" / "pm20_circle" / "manifest.json").read_text())["parameter_names"]
+    i1, i2 = names.index("a1"), names.index("a2")
+    bins = [r for r in md_rows(md) if r[0].startswith("[") and r[0].endswith(")") and len(r) == 7]
+    assert bins
+    for col, tag in ((1, "pm20"), (4, "pm50")):
+        x = sw(f"{tag}_circle")
+        ratio = x["params"][:, i2] / x["params"][:, i1]
+        failed = fail(x, "adaptive")
+        total = 0
+        for r in bins:
+            lo, hi = (float(v) if v != "∞" else np.inf for v in r[0][1:-1].split(", "))
+            m = (ratio >= lo) & (ratio < hi)
+            assert r[col] == str(int(m.sum())), (tag, r)
+            if m.any():
+                assert r[col + 1] == str(int(failed[m].sum())) and r[col + 2] == f"{failed[m].mean():.1%}", (tag, r)
+            total += int(m.sum())
+        assert total == x["params"].shape[0]
+    # the fixed-gain sweeps: the same plants as pm20_circle but for a₁, a₂
+    pm20 = sw("pm20_circle")
+    other = [k for k in range(len(names)) if k not in (i1, i2)]
+    for p in res["parts"]:
+        if not p.get("gains"):
+            continue
+        x = sw(p["name"])
+        n = x["params"].shape[0]
+        np.testing.assert_array_equal(x["params"][:, other], pm20["params"][:n, other])
+        np.testing.assert_array_equal(x["params"][:, [i1, i2]], np.broadcast_to([v for _, v in p["gains"]], (n, 2)))
+        row = md_rows(md, first=f"`{p['name']}`")
+        assert len(row) == 1
+        f_x, f_b = fail(x, "adaptive"), fail(pm20, "adaptive")[:n]
+        assert row[0][2:7] == ["yes", str(n), f"{int(f_x.sum())} ({f_x.mean():.1%})", f"{int(f_b.sum())} ({f_b.mean():.1%})",
+                               str(int((f_x & f_b).sum()))]
+
+
+def test_committed_report_numbers_recomputed():
+    """The committed N = 1000 report against its own sweep folders (numpy only, no simulation)."""
+    check_report(STUDY_N1000)
+
+
+def test_sampled_parameters_are_a_function_of_seed_and_index():
+    """A sweep's ``params`` are the uncertainty model's draw for (seed, i) (``sample_scenario`` of
+    ``sample_key(seed, i)``, as in every batch): the committed ±20 % circle plants, and the
+    fixed-gain sweep's plants, equal to them but for a₁ = a₂ = 2."""
+    from hyriso_jax.uncertainty import make_uncertainty, sample_key
+
+    sc = load_paper_runs(ROOT / "configs" / "paper")["circle_adaptive"].scenario
+    robot = sc.plant
+    pm20 = sweep_arrays(STUDY_N1000 / "sweeps" / "pm20_circle")["params"]
+    eq = sweep_arrays(STUDY_N1000 / "sweeps" / "pm20_circle_equal_gains_2")["params"]
+    default = {"dist": "uniform_rel", "rel": 0.2}
+    equal = robot.replace(a1=2.0, a2=2.0)
+    cases = ((make_uncertainty(robot, default=default), sc, pm20),
+             (make_uncertainty(equal, {"a1": {"dist": "fixed"}, "a2": {"dist": "fixed"}}, default=default),
+              eqx.tree_at(lambda s: s.plant, sc, equal), eq))
+    for i in (0, 8, 517, 999):  # sample 8 failed in pm20_circle (adaptive)
+        for model, nominal, ref in cases:
+            r = model.sample_scenario(sample_key(0, i), nominal).plant
+            got = np.concatenate([np.asarray(r.lengths), np.asarray(r.values), np.asarray(r.gains)])
+            np.testing.assert_array_equal(got, ref[i], err_msg=f"sample {i}")
+    # within ±20 % of the paper's values; the lengths L1..L4 are never sampled
+    nominal = np.concatenate([np.asarray(robot.values), np.asarray(robot.gains)])
+    assert np.all((pm20[:, 4:] >= 0.8 * nominal) & (pm20[:, 4:] <= 1.2 * nominal))
+    assert np.all(pm20[:, :4] == np.asarray(robot.lengths)) and np.all(np.ptp(pm20[:, 4:], axis=0) > 0.38 * nominal)
