@@ -144,7 +144,9 @@ def build_plan(a) -> list[Part]:
     # the adaptive failures' mechanism (Theorem 1's proof needs M₀ = A⁻¹M symmetric, i.e. a₁ = a₂):
     # the adaptive law on pm20_circle's plants with the actuator gains set (every other parameter
     # draws the same uniforms, so these are the same plants but for a₁, a₂)
-    P += [Part(name, "circle", 0.2, N, H["circle"], gains=g, controllers=("adaptive",), purpose=purpose)
+    # (--quick runs the robust law too: then these parts share the circle's compiled program)
+    ctrls = ("adaptive", "robust") if a.quick else ("adaptive",)
+    P += [Part(name, "circle", 0.2, N, H["circle"], gains=g, controllers=ctrls, purpose=purpose)
           for name, g, purpose in GAIN_PARTS]
     return P
 
@@ -153,11 +155,11 @@ def build_plan(a) -> list[Part]:
 # tests/test_closed_loop.py) and at its bending gain (a larger ‖Θ₀ − Θ₂‖ than the paper's), and
 # the paper's unequal gains fixed (the control: A known exactly, M₀ not symmetric)
 GAIN_PARTS = (("pm20_circle_equal_gains_2", (("a1", 2.0), ("a2", 2.0)),
-               "failure mechanism: a₁ = a₂ = 2 (M₀ symmetric), adaptive only, other parameters as pm20_circle"),
+               "failure mechanism: a₁ = a₂ = 2 (M₀ symmetric), other parameters as pm20_circle"),
               ("pm20_circle_equal_gains_0p1", (("a1", 0.1), ("a2", 0.1)),
-               "failure mechanism: a₁ = a₂ = 0.1 (M₀ symmetric), adaptive only, other parameters as pm20_circle"),
+               "failure mechanism: a₁ = a₂ = 0.1 (M₀ symmetric), other parameters as pm20_circle"),
               ("pm20_circle_paper_gains", (("a1", 2.0), ("a2", 0.1)),
-               "failure mechanism, control: a₁ = 2, a₂ = 0.1 fixed (M₀ not symmetric), adaptive only"))
+               "failure mechanism, control: a₁ = 2, a₂ = 0.1 fixed (M₀ not symmetric)"))
 
 
 def _controller(base, overrides, robot, bound):
@@ -215,7 +217,9 @@ def sweep_config(part: Part, runs, a):
     fixed = None
     if part.gains:  # the plant's gains set and not sampled; its other parameters draw the same uniforms
         sc = eqx.tree_at(lambda s: s.plant, sc, robot.replace(**dict(part.gains)))
-        fixed = {name: {"dist": "fixed"} for name, _ in part.gains}
+        # zero width rather than "fixed" (the same value): the distribution codes are static, so
+        # every part keeps the same ones and only the plant's gains (leaves) differ
+        fixed = {name: {"dist": "uniform_rel", "rel": 0.0} for name, _ in part.gains}
     model = make_uncertainty(sc.plant, fixed, default={"dist": "uniform_rel", "rel": part.rel})
     raw = {"study": "reproduction_study", **part_record(part), "quick": a.quick, "n_save": n_save}
     run = RunConfig(part.name, sc, solver, "experiments/reproduction_study.py")
@@ -420,7 +424,7 @@ def model_checks(runs) -> dict:
     import jax.numpy as jnp
 
     from hyriso_jax.dynamics import mass_matrix
-    from hyriso_jax.kinematics import link_point, tip_position
+    from hyriso_jax.kinematics import link_points, tip_position
 
     sc = runs["circle_adaptive"].scenario
     robot, q0 = sc.plant, jnp.asarray(sc.q0)
@@ -430,36 +434,36 @@ def model_checks(runs) -> dict:
     nodes, weights = np.polynomial.legendre.leggauss(12)
     sig, w = 0.5 * (nodes + 1.0), 0.5 * weights
 
-    def chord(q, i):
-        return 0.5 * (link_point(robot, q, i, 0.0) + link_point(robot, q, i, 1.0))
+    k, ns = len(soft), sig.size
 
-    def arc(q, i):
-        return sum(float(wk) * link_point(robot, q, i, float(sk)) for sk, wk in zip(sig, w))
-
-    def delta_m(q):
-        d = 0.0
-        for i in soft:
-            m = mass[i]
-            jc, ja = (np.asarray(jax.jacfwd(lambda qq, f=f: f(qq, i))(q)) for f in (chord, arc))
-            d = d + m * (ja.T @ ja - jc.T @ jc)
-        return d
+    def points(q):
+        """``(2, k, 2)``: the chord centres and the arc centroids (Gauss–Legendre) of the soft links."""
+        ends = link_points(robot, q, tuple(soft) * 2, jnp.asarray([0.0] * k + [1.0] * k))
+        on_arc = link_points(robot, q, tuple(i for i in soft for _ in range(ns)), jnp.asarray(np.tile(sig, k)))
+        return jnp.stack([0.5 * (ends[:k] + ends[k:]), jnp.einsum("s,ksd->kd", jnp.asarray(w), on_arc.reshape(k, ns, 2))])
 
     bend = np.array([st.bend_var[i] for i in soft])  # the bending variables θ
-    M = np.asarray(mass_matrix(robot, q0))
-    dM = delta_m(q0)
-    q_straight = q0.at[bend].set(0.0)
-    dM0 = delta_m(q_straight)
     rigid = np.setdiff1d(np.arange(st.n_vars), bend)
-    # the displacement arc centroid − chord centre of the last soft link, per radian of its bending
-    th = 1e-3
+    q_straight = q0.at[bend].set(0.0)
+    th = 1e-3  # the displacement arc centroid − chord centre of the last soft link, per radian of bending
     qs = q_straight.at[bend[-1]].set(th)
-    disp = float(np.linalg.norm(np.asarray(arc(qs, soft[-1]) - chord(qs, soft[-1])))) / th
-    xd0 = np.asarray(sc.reference(jnp.asarray(0.0)))
-    h = np.asarray(tip_position(robot, q0))
     q_abs = q0.at[1].add(-q0[0])  # q₂ read as absolute (from the base), the rest as configured
+
+    @jax.jit  # one compile for every number below
+    def evaluate(q0, q_straight, qs, q_abs):
+        jac = jax.jacfwd(points)
+        return (mass_matrix(robot, q0), jac(q0), jac(q_straight), points(qs), tip_position(robot, q0),
+                tip_position(robot, q_abs), sc.reference(jnp.zeros((), q0.dtype)))
+
+    M, j0, js, pts, h, h_abs, xd0 = (np.asarray(x) for x in evaluate(q0, q_straight, qs, q_abs))
+
+    def delta_m(jac):  # (2, k, 2, n) → ΔM, soft masses moved from the chord centre to the arc centroid
+        return sum(mass[i] * (jac[1, j].T @ jac[1, j] - jac[0, j].T @ jac[0, j]) for j, i in enumerate(soft))
+
+    dM, dM0 = delta_m(j0), delta_m(js)
+    disp = float(np.linalg.norm(pts[1, -1] - pts[0, -1])) / th
     alt = {"paper reading": h, "zero along +x, [cos φ, sin φ]": h[::-1],
-           "positive angles towards −x": h * np.array([-1.0, 1.0]),
-           "q₂ absolute, not relative": np.asarray(tip_position(robot, q_abs))}
+           "positive angles towards −x": h * np.array([-1.0, 1.0]), "q₂ absolute, not relative": h_abs}
     return {"soft_mass": {
         "displacement_per_rad_over_L": disp / float(robot.lengths[soft[-1]]),
         "dM_bending_at_straight": float(np.max(np.abs(dM0[bend, :]))),  # rows (= columns) of the θs

@@ -512,7 +512,8 @@ def test_sampled_parameters_are_a_function_of_seed_and_index():
     default = {"dist": "uniform_rel", "rel": 0.2}
     equal = robot.replace(a1=2.0, a2=2.0)
     cases = ((make_uncertainty(robot, default=default), sc, pm20),
-             (make_uncertainty(equal, {"a1": {"dist": "fixed"}, "a2": {"dist": "fixed"}}, default=default),
+             (make_uncertainty(equal, {"a1": {"dist": "uniform_rel", "rel": 0.0}, "a2": {"dist": "uniform_rel", "rel": 0.0}},
+                               default=default),
               eqx.tree_at(lambda s: s.plant, sc, equal), eq))
     for i in (0, 8, 517, 999):  # sample 8 failed in pm20_circle (adaptive)
         for model, nominal, ref in cases:
