@@ -102,6 +102,57 @@ def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sig
     return f.base[idx] + ell[:, None] * _direction(f.phi[idx] + 0.5 * soft * st)
 
 
+def _atan_ratio(z):
+    """``atan(z)/z``, smooth at ``z = 0`` (series below 1e-4: truncation error < z⁴/5 < 1e-16)."""
+    small = jnp.abs(z) < 1e-4
+    safe = jnp.where(small, 1.0, z)
+    return jnp.where(small, 1.0 - z * z / 3.0, jnp.arctan(safe) / safe)
+
+
+def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 2"]) -> Float[Array, "n_links m"]:
+    """``(n_links, m)``: the distance from each point to each whole link, in closed form.
+
+    A link is its centreline: a rigid link the segment from its base to its tip, a soft link the
+    constant-curvature arc σ ↦ (point at arc fraction σ), σ ∈ [0, 1], of the conventions (a
+    segment at θ = 0).  In the frame of the link's base, with tangent t = [sin φ, cos φ], normal
+    n = [cos φ, −sin φ] and curvature κ = θ/L, the arc is s ↦ (sin κs, 1 − cos κs)/κ,
+    s ∈ [0, L].  For a point at (a, b) in that frame, the squared distance along the arc is
+    stationary where ``a cos κs + (b − 1/κ) sin κs = 0``; its minimum over the whole circle is at
+    κs* = atan2(κa, 1 − κb), computed as ``s* = a/(1 − κb) · atan(z)/z`` with
+    ``z = κa/(1 − κb)`` when 1 − κb > 0, so that κ → 0 gives the segment's projection s* = a
+    with no division by κ.  The distance is the least of the distances to the two end points
+    and to the arc points at s* and s* + 2π/|κ| (the latter only on an arc of more than half a
+    turn), each clipped to [0, L]: exact (to rounding) for any bending, since the minimiser is
+    an end point or an interior stationary point, and the distance to the circle grows with the
+    angle from κs*.  Rigid links are the case θ = 0.
+    """
+    f = link_frames(robot, q)
+    L = robot.lengths[:, None]
+    phi, th = f.phi[:, None], f.bend[:, None]
+    sn, cs = jnp.sin(phi), jnp.cos(phi)
+    rel = points[None, :, :] - f.base[:, None, :]  # (n_links, m, 2)
+    a = rel[..., 0] * sn + rel[..., 1] * cs
+    b = rel[..., 0] * cs - rel[..., 1] * sn
+    k = th / L
+    x = 1.0 - k * b
+    pos = x > 0
+    xs = jnp.where(pos, x, 1.0)
+    near = a / xs * _atan_ratio(k * a / xs)
+    # x ≤ 0 needs |κ b| ≥ 1, so κ ≠ 0 there
+    far = jnp.arctan2(k * a, x) / jnp.where(pos, 1.0, k)
+    s1 = jnp.where(pos, near, far)
+    turn = jnp.abs(th) > jnp.pi
+    s2 = jnp.where(turn, s1 + 2 * jnp.pi / jnp.where(turn, jnp.abs(k), 1.0), L)
+    s = jnp.stack([jnp.zeros_like(s1), jnp.broadcast_to(L, s1.shape), jnp.clip(s1, 0.0, L), jnp.clip(s2, 0.0, L)])
+    ks = k * s  # bending up to s
+    ell = s * chord_factor(ks)
+    psi = phi + 0.5 * ks
+    px = f.base[:, None, 0] + ell * jnp.sin(psi)
+    py = f.base[:, None, 1] + ell * jnp.cos(psi)
+    d2 = (points[None, :, 0] - px) ** 2 + (points[None, :, 1] - py) ** 2
+    return jnp.sqrt(jnp.min(d2, axis=0))
+
+
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
     """``(2,)``: the task-space tip position X = h(q)."""
     return link_frames(robot, q).tip

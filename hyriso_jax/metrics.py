@@ -2,6 +2,16 @@
 
 Time integrals use the trapezoidal rule on the uniform save grid, over the valid part of the
 run (a run stopped by a terminal event counts up to its end).
+
+Obstacle clearance comes in two forms.  The *three-point* metrics (``min_obstacle_distance``,
+``collided``, ``time_inside_r``) use the distances of the avoidance subtask's points (the
+configured ``obstacles.points``) to the obstacle centres, as saved in the trajectory.  The
+*whole-body* metrics (``min_body_distance``, ``min_body_clearance``, ``body_collided``) use the
+distance from each obstacle centre to every link's whole centreline (rigid segments and
+constant-curvature soft arcs, :func:`~hyriso_jax.kinematics.link_distances`, exact), recomputed
+from the saved q on the plant's own lengths at every valid save point.  Since the points lie on
+the links, ``min_body_distance ≤ min_obstacle_distance`` always, and ``collided`` implies
+``body_collided``.  Between save points neither form looks.
 """
 
 from __future__ import annotations
@@ -10,6 +20,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from .kinematics import link_distances
 from .simulation import STATUS, Scenario, Trajectory
 
 SCALAR_METRICS = (
@@ -20,6 +31,9 @@ SCALAR_METRICS = (
     "min_obstacle_distance",
     "collided",
     "time_inside_r",
+    "min_body_distance",
+    "min_body_clearance",
+    "body_collided",
     "effort",
     "min_singular_value_J",
     "joint_limit_violation",
@@ -38,10 +52,23 @@ def trapezoid(y, t, w):
 
 
 def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
-                near_singular: float = 1e-3) -> dict[str, Array]:
+                near_singular: float = 1e-3, whole_body: bool = True) -> dict[str, Array]:
     """The metrics of one run (see ``SCALAR_METRICS``; also ``peak_abs_p`` per actuator,
-    ``min_distance_per_pair`` (points × obstacles) and ``final_controller_state`` for a
-    controller with a state, e.g. Θ̂ of the adaptive law).
+    ``min_distance_per_pair`` (points × obstacles), ``min_body_distance_per_link`` (links ×
+    obstacles) and ``final_controller_state`` for a controller with a state, e.g. Θ̂ of the
+    adaptive law).
+
+    Obstacles (over the valid save points; inf / False / 0 without obstacles):
+
+    - ``min_obstacle_distance``: min over time, avoidance points j and obstacles k of d_jk, the
+      point-to-centre distance; ``collided``: some d_jk < r_k; ``time_inside_r``: the time
+      during which some d_jk < r_k.
+    - ``min_body_distance``: min over time, links i and obstacles k of D_ik, the distance from
+      obstacle k's centre to the whole of link i (segment or arc); ``min_body_clearance``: min
+      of D_ik − r_k (negative: some part of the robot came inside an obstacle's r);
+      ``body_collided``: ``min_body_clearance < 0``, i.e. some D_ik < r_k — "some point of the
+      robot comes within r".  The links are lines (no thickness).  ``whole_body=False``
+      leaves these out (see :func:`body_metrics`).
 
     ``rms_error`` is sqrt of the time mean of ‖e‖² over the whole run; the ``_after_transient``
     ones start at ``transient`` seconds.  ``t_near_singular`` is the first saved time at which
@@ -82,6 +109,8 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
         out["min_obstacle_distance"] = jnp.asarray(jnp.inf, t.dtype)
         out["collided"] = jnp.asarray(False)
         out["time_inside_r"] = jnp.zeros((), t.dtype)
+    if whole_body:
+        out.update(body_metrics(traj, scenario))
     if scenario.limits is not None:
         lim = scenario.limits
         act = jnp.asarray(lim.active)
@@ -93,6 +122,29 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
     if traj.controller_state is not None:
         out["final_controller_state"] = jax.tree.map(lambda x: x[last], traj.controller_state)
     return out
+
+
+def body_metrics(traj: Trajectory, scenario: Scenario) -> dict[str, Array]:
+    """The whole-body clearance metrics of :func:`run_metrics` alone: ``min_body_distance``,
+    ``min_body_distance_per_link`` (links × obstacles), ``min_body_clearance`` and
+    ``body_collided``, from the saved q of the valid save points and the plant's lengths
+    (:func:`~hyriso_jax.kinematics.link_distances`, exact; T × links × obstacles distances).
+
+    XLA:CPU generates the code of a compiled program as a whole, so adding operations to the
+    program of a solve can change the last bits of an implicit solver's steps.
+    :func:`hyriso_jax.runner.execute` therefore computes these in a program of their own, after
+    the solve (``run_metrics(..., whole_body=False)`` in the solve's program): a run's other
+    metrics are those of the same solve without them, bit for bit."""
+    dt = traj.t.dtype
+    if scenario.obstacles is None:
+        inf = jnp.asarray(jnp.inf, dt)
+        return {"min_body_distance": inf, "min_body_clearance": inf, "body_collided": jnp.asarray(False)}
+    ob = scenario.obstacles
+    d = jax.vmap(lambda q: link_distances(scenario.plant, q, ob.centers))(traj.q)  # (T, links, obstacles)
+    per_link = jnp.min(jnp.where(traj.valid[:, None, None], d, jnp.inf), axis=0)
+    clearance = jnp.min(per_link - ob.r[None, :])
+    return {"min_body_distance": jnp.min(per_link), "min_body_distance_per_link": per_link,
+            "min_body_clearance": clearance, "body_collided": clearance < 0}
 
 
 def _first_near_singular(traj: Trajectory, threshold: float):

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kinematics import robot_shape
-from .metrics import run_metrics, status_name
+from .metrics import body_metrics, run_metrics, status_name
 from .plotting import save_run_figures
 from .simulation import Scenario, SolverConfig, Trajectory, resolve_solver, simulate
 from .xla_flags import filter_jit
@@ -50,7 +50,12 @@ class RunResult:
 @filter_jit
 def _simulate_with_metrics(scenario: Scenario, solver: SolverConfig):
     traj = simulate(scenario, solver)
-    return traj, run_metrics(traj, scenario)
+    return traj, run_metrics(traj, scenario, whole_body=False)
+
+
+@filter_jit
+def _body_metrics(traj: Trajectory, scenario: Scenario):
+    return body_metrics(traj, scenario)
 
 
 def with_horizon(rc: RunConfig, horizon: float, n_save: int | None = None) -> RunConfig:
@@ -61,9 +66,12 @@ def with_horizon(rc: RunConfig, horizon: float, n_save: int | None = None) -> Ru
 
 
 def execute(rc: RunConfig) -> RunResult:
-    """Simulate a run and compute its metrics (one jit-compiled call)."""
+    """Simulate a run and compute its metrics (:func:`~hyriso_jax.metrics.run_metrics`): the solve
+    and the metrics in one jit-compiled call, the whole-body clearance in a second one (see
+    :func:`~hyriso_jax.metrics.body_metrics`)."""
     t0 = time.perf_counter()
     traj, m = _simulate_with_metrics(rc.scenario, rc.solver)
+    m = {**m, **_body_metrics(traj, rc.scenario)}
     traj, m = jax.block_until_ready((traj, m))
     wall = time.perf_counter() - t0
     metrics = {k: np.asarray(v) for k, v in m.items()}

@@ -160,7 +160,7 @@ def test_entry_points_compile_with_the_options(monkeypatch):
     import hyriso_jax as hj
     from hyriso_jax import batch, objective, runner, tune
 
-    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, objective._loss_jit,
+    for fn in (hj.simulate, batch._batch_sharded, runner._simulate_with_metrics, runner._body_metrics, objective._loss_jit,
                objective._value_and_grad, tune._nominal_terms_jit):
         assert isinstance(fn, xla_flags._FilterJit), fn
     monkeypatch.setattr(xla_flags, "compiler_options", lambda: {"xla_cpu_no_such_option": True})
