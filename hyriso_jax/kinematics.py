@@ -102,55 +102,52 @@ def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sig
     return f.base[idx] + ell[:, None] * _direction(f.phi[idx] + 0.5 * soft * st)
 
 
-def _atan_ratio(z):
-    """``atan(z)/z``, smooth at ``z = 0`` (series below 1e-4: truncation error < z⁴/5 < 1e-16)."""
-    small = jnp.abs(z) < 1e-4
-    safe = jnp.where(small, 1.0, z)
-    return jnp.where(small, 1.0 - z * z / 3.0, jnp.arctan(safe) / safe)
-
-
 def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 2"]) -> Float[Array, "n_links m"]:
     """``(n_links, m)``: the distance from each point to each whole link, in closed form.
 
     A link is its centreline: a rigid link the segment from its base to its tip, a soft link the
     constant-curvature arc σ ↦ (point at arc fraction σ), σ ∈ [0, 1], of the conventions (a
-    segment at θ = 0).  In the frame of the link's base, with tangent t = [sin φ, cos φ], normal
+    segment at θ = 0).  A rigid link's distance is that to the projection onto its segment.  For
+    a soft link, in the frame of its base with tangent t = [sin φ, cos φ], normal
     n = [cos φ, −sin φ] and curvature κ = θ/L, the arc is s ↦ (sin κs, 1 − cos κs)/κ,
-    s ∈ [0, L].  For a point at (a, b) in that frame, the squared distance along the arc is
-    stationary where ``a cos κs + (b − 1/κ) sin κs = 0``; its minimum over the whole circle is at
-    κs* = atan2(κa, 1 − κb), computed as ``s* = a/(1 − κb) · atan(z)/z`` with
-    ``z = κa/(1 − κb)`` when 1 − κb > 0, so that κ → 0 gives the segment's projection s* = a
-    with no division by κ.  The distance is the least of the distances to the two end points
-    and to the arc points at s* and s* + 2π/|κ| (the latter only on an arc of more than half a
-    turn), each clipped to [0, L]: exact (to rounding) for any bending, since the minimiser is
-    an end point or an interior stationary point, and the distance to the circle grows with the
-    angle from κs*.  Rigid links are the case θ = 0.
+    s ∈ [0, L], on the circle of centre (0, 1/κ) and radius 1/|κ|.  A point at (a, b) in that
+    frame is nearest to the circle at arc length s* = atan2(κa, 1 − κb)/κ (one turn on, if
+    negative, on an arc of more than half a turn), at the distance
+    ``|w − 1|/|κ| = |κa² − 2b + κb²| / (w + 1)``, w = ‖(κa, 1 − κb)‖.  If s* lies on the arc
+    that is the distance; otherwise the nearest point is an end of the arc (the distance to the
+    circle grows with the angle from κs*), and the distance is the smaller of those to the base
+    and the tip.  Exact to rounding for any bending, and regular at κ = 0: the second form has no
+    division by κ, and for small z = κa/(1 − κb) (1 − κb > 0) s* is evaluated as
+    ``a/(1 − κb) · (1 − z²/3)`` (atan(z)/z to below 1e-16), so that κ → 0 gives the segment's
+    projection s* = a and the distance |b|.  Not meant for differentiation (the metrics use it).
     """
     f = link_frames(robot, q)
-    L = robot.lengths[:, None]
-    phi, th = f.phi[:, None], f.bend[:, None]
-    sn, cs = jnp.sin(phi), jnp.cos(phi)
+    soft = np.asarray(robot.structure.chain_matrices[2]) > 0
+    rigid_i, soft_i = np.flatnonzero(~soft), np.flatnonzero(soft)
+    sn, cs = jnp.sin(f.phi)[:, None], jnp.cos(f.phi)[:, None]
     rel = points[None, :, :] - f.base[:, None, :]  # (n_links, m, 2)
     a = rel[..., 0] * sn + rel[..., 1] * cs
     b = rel[..., 0] * cs - rel[..., 1] * sn
-    k = th / L
-    x = 1.0 - k * b
+    L = robot.lengths[:, None]
+    ar, Lr = a[rigid_i], L[rigid_i]
+    d_rigid = (ar - jnp.clip(ar, 0.0, Lr)) ** 2 + b[rigid_i] ** 2
+    a, b, L, rel = a[soft_i], b[soft_i], L[soft_i], rel[soft_i]
+    k = f.bend[soft_i][:, None] / L
+    x, y = 1.0 - k * b, k * a
     pos = x > 0
-    xs = jnp.where(pos, x, 1.0)
-    near = a / xs * _atan_ratio(k * a / xs)
-    # x ≤ 0 needs |κ b| ≥ 1, so κ ≠ 0 there
-    far = jnp.arctan2(k * a, x) / jnp.where(pos, 1.0, k)
-    s1 = jnp.where(pos, near, far)
-    turn = jnp.abs(th) > jnp.pi
-    s2 = jnp.where(turn, s1 + 2 * jnp.pi / jnp.where(turn, jnp.abs(k), 1.0), L)
-    s = jnp.stack([jnp.zeros_like(s1), jnp.broadcast_to(L, s1.shape), jnp.clip(s1, 0.0, L), jnp.clip(s2, 0.0, L)])
-    ks = k * s  # bending up to s
-    ell = s * chord_factor(ks)
-    psi = phi + 0.5 * ks
-    px = f.base[:, None, 0] + ell * jnp.sin(psi)
-    py = f.base[:, None, 1] + ell * jnp.cos(psi)
-    d2 = (points[None, :, 0] - px) ** 2 + (points[None, :, 1] - py) ** 2
-    return jnp.sqrt(jnp.min(d2, axis=0))
+    z = y / jnp.where(pos, x, 1.0)
+    series = pos & (jnp.abs(z) < 1e-4)  # includes κ = 0; elsewhere κ ≠ 0
+    s = jnp.where(series, a / jnp.where(pos, x, 1.0) * (1.0 - z * z / 3.0),
+                  jnp.arctan2(y, x) / jnp.where(series, 1.0, k))
+    turn = jnp.abs(k) * L > jnp.pi
+    s = jnp.where(turn & (s < 0), s + 2 * jnp.pi / jnp.where(turn, jnp.abs(k), 1.0), s)
+    w = jnp.sqrt(x * x + y * y)
+    d_circle = ((k * a * a - 2.0 * b + k * b * b) / (w + 1.0)) ** 2
+    tip = (f.base + f.segments)[soft_i]
+    d_ends = jnp.minimum(jnp.sum(rel**2, axis=-1), jnp.sum((points[None, :, :] - tip[:, None, :]) ** 2, axis=-1))
+    d_soft = jnp.where((s >= 0) & (s <= L), d_circle, d_ends)
+    order = np.argsort(np.concatenate([rigid_i, soft_i]))  # back to link order
+    return jnp.sqrt(jnp.concatenate([d_rigid, d_soft])[order])
 
 
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:

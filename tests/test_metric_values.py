@@ -3,8 +3,9 @@
 
 The reference implementations below share no code with ``hyriso_jax.metrics``: the trapezoidal
 rule is written out segment by segment over the valid save points, the obstacle distances are
-recomputed from the saved q through the tip/point kinematics, and the saved e, x, xd are checked
-against e = x − xd, x = h(q) and the paper's circle X_d(t).
+recomputed from the saved q through the tip/point kinematics, the whole-body clearance from the
+saved q by tests/clearance_reference.py (NumPy, from the conventions), and the saved e, x, xd are
+checked against e = x − xd, x = h(q) and the paper's circle X_d(t).
 """
 
 from pathlib import Path
@@ -17,6 +18,7 @@ import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from clearance_reference import np_distances, np_sampled_distances  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax.config import load_run  # noqa: E402
@@ -168,3 +170,27 @@ def test_obstacle_metrics_match_numpy(lines_run):
             _close(m[k], ref[k])
         assert bool(m["collided"]) == ref["collided"]
     assert ref["time_inside_r"] > 0.0 and ref["collided"]
+
+
+def test_whole_body_metrics_match_numpy(lines_run):
+    """The whole-body clearance of a simulated run (no subtask: the robot sweeps through the
+    obstacles) from the saved q: sampled minima at every save point within their bound, refined
+    ones at the closest save point of each link and obstacle; the three points are farther."""
+    sc, tr = lines_run
+    m = run_metrics(tr, sc)
+    q = np.asarray(tr.q)
+    centers, r = np.asarray(sc.obstacles.centers), np.asarray(sc.obstacles.r)
+    n = 1001
+    sampled = np_sampled_distances(sc.plant, q, centers, n)  # (T, links, obstacles)
+    per_link = np.asarray(m["min_body_distance_per_link"])
+    bound = np.asarray(sc.plant.lengths)[:, None] / (2 * (n - 1))
+    assert np.all(sampled.min(axis=0) - per_link >= -1e-12)
+    assert np.all(sampled.min(axis=0) - per_link <= bound + 1e-12)
+    t_star = sampled.argmin(axis=0)
+    exact = np.array([[np_distances(sc.plant, q[t_star[i, k]], [centers[k]])[i, 0] for k in range(len(centers))]
+                      for i in range(sc.plant.structure.n_links)])
+    np.testing.assert_allclose(per_link, exact, rtol=0, atol=1e-9)
+    _close(m["min_body_distance"], exact.min(), atol=1e-9)
+    _close(m["min_body_clearance"], (exact - r[None, :]).min(), atol=1e-9)
+    assert bool(m["body_collided"]) == bool((exact < r[None, :]).any())
+    assert float(m["min_body_distance"]) < float(m["min_obstacle_distance"])
