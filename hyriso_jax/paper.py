@@ -10,7 +10,13 @@ The verdict rules are fixed here, before any run, and applied to whatever the si
     degrades by at most 2×, the adaptive one by at least 2×, and robust ends below adaptive
     with the force; partly if only some of these hold; not if none does.
 (c) *collisions without the subtask, none with it*: per controller, "collided" without the
-    subtask and no point within r with it.  Reproduced if all four hold, partly if some, else not.
+    subtask, no avoidance point within r with it (``collided``, the three monitored points) and
+    no point of the whole robot within r with it (``body_collided``, every link's segment or
+    arc).  Reproduced if all six hold, partly if some, else not.  Metrics from before
+    ``body_collided`` existed: the whole-body conditions are reported as not computed and the
+    verdict is taken on the other four.
+
+Every :class:`Claim` lists its conditions (True / False; None: not computed).
 """
 
 from __future__ import annotations
@@ -48,6 +54,13 @@ class Claim:
     statement: str
     verdict: str
     evidence: str
+    conditions: dict[str, bool | None] = dataclasses.field(default_factory=dict)  # None: not computed
+
+
+def _rule(conditions: Mapping[str, bool | None]) -> str:
+    """reproduced if every computed condition holds, partly if some, not reproduced if none."""
+    held = [v for v in conditions.values() if v is not None]
+    return VERDICTS[0] if all(held) else VERDICTS[1] if any(held) else VERDICTS[2]
 
 
 def default_config_dir() -> Path:
@@ -92,30 +105,42 @@ def judge_claims(m: Mapping[str, Mapping[str, float]]) -> list[Claim]:
     r = _ratio(m["circle_robust"][key], m["circle_adaptive"][key])
     v = VERDICTS[0] if 0.5 <= r <= 2 else VERDICTS[1] if 0.25 <= r <= 4 else VERDICTS[2]
     out.append(Claim("a", "without disturbance the adaptive and robust controllers perform comparably", v,
-                     f"RMS error after 4 s: adaptive {m['circle_adaptive'][key]:.4g} m, robust {m['circle_robust'][key]:.4g} m (ratio {r:.3g})"))
+                     f"RMS error after 4 s: adaptive {m['circle_adaptive'][key]:.4g} m, robust {m['circle_robust'][key]:.4g} m (ratio {r:.3g})",
+                     {"ratio in [1/2, 2]": 0.5 <= r <= 2, "ratio in [1/4, 4]": 0.25 <= r <= 4}))
     deg_r = _ratio(m["circle_robust_disturbed"][key], m["circle_robust"][key])
     deg_a = _ratio(m["circle_adaptive_disturbed"][key], m["circle_adaptive"][key])
     better = float(m["circle_robust_disturbed"][key]) < float(m["circle_adaptive_disturbed"][key])
-    held = [deg_r <= 2.0, deg_a >= 2.0, better]
-    v = VERDICTS[0] if all(held) else VERDICTS[1] if any(held) else VERDICTS[2]
-    out.append(Claim("b", "with the tip disturbance the robust controller keeps tracking while the adaptive one degrades", v,
+    cond = {"robust degrades <= 2x": deg_r <= 2.0, "adaptive degrades >= 2x": deg_a >= 2.0,
+            "robust below adaptive with F": better}
+    out.append(Claim("b", "with the tip disturbance the robust controller keeps tracking while the adaptive one degrades",
+                     _rule(cond),
                      f"degradation (RMS after 4 s, with/without F): robust {deg_r:.3g}x, adaptive {deg_a:.3g}x; "
-                     f"with F: robust {m['circle_robust_disturbed'][key]:.4g} m vs adaptive {m['circle_adaptive_disturbed'][key]:.4g} m"))
-    held = []
-    parts = []
+                     f"with F: robust {m['circle_robust_disturbed'][key]:.4g} m vs adaptive {m['circle_adaptive_disturbed'][key]:.4g} m",
+                     cond))
+    cond, parts = {}, []
     for c in ("adaptive", "robust"):
         off, on = m[f"lines_{c}"], m[f"lines_{c}_subtask"]
-        held += [bool(off["collided"]), not bool(on["collided"])]
-        parts.append(f"{c}: without subtask min distance {float(off['min_obstacle_distance']):.3g} m "
-                     f"({'collides' if off['collided'] else 'no collision'}), with subtask {float(on['min_obstacle_distance']):.3g} m "
-                     f"({'collides' if on['collided'] else 'clear of r'})")
-    v = VERDICTS[0] if all(held) else VERDICTS[1] if any(held) else VERDICTS[2]
-    out.append(Claim("c", "without the subtask the robot collides with the obstacles; with it no point comes within r", v, "; ".join(parts)))
+        body = "body_collided" in on and "min_body_distance" in on
+        cond[f"{c} collides without subtask"] = bool(off["collided"])
+        cond[f"{c} clear of r with subtask"] = not bool(on["collided"])
+        cond[f"{c} whole body clear of r with subtask"] = (not bool(on["body_collided"])) if body else None
+        text = (f"{c}: without subtask min distance {float(off['min_obstacle_distance']):.3g} m "
+                f"({'collides' if off['collided'] else 'no collision'}), with subtask {float(on['min_obstacle_distance']):.3g} m "
+                f"({'collides' if on['collided'] else 'clear of r'})")
+        if body:
+            text += (f", whole body with subtask {float(on['min_body_distance']):.3g} m "
+                     f"({'collides' if on['body_collided'] else 'clear of r'})")
+        else:
+            text += ", whole body not computed"
+        parts.append(text)
+    out.append(Claim("c", "without the subtask the robot collides with the obstacles; with it no point comes within r",
+                     _rule(cond), "; ".join(parts), cond))
     return out
 
 
 _TABLE_KEYS = ("rms_error", "rms_error_after_transient", "max_error_after_transient", "final_error", "min_obstacle_distance",
-               "collided", "effort", "min_singular_value_J", "n_steps", "status_name", "wall_s")
+               "collided", "min_body_distance", "body_collided", "effort", "min_singular_value_J", "n_steps", "status_name",
+               "wall_s")
 
 
 def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick: bool, wall_s: float) -> str:

@@ -16,7 +16,10 @@ With one sample (the nominal plant) f_k ∈ {0, 1} and the verdicts are exactly 
 (a) r = RMS after 4 s robust / adaptive:  r ∈ [1/2, 2];  r ∈ [1/4, 4].
 (b) degradation g = RMS after 4 s with / without F (same plant):  g_robust ≤ 2;  g_adaptive ≥ 2;
     robust below adaptive with F.
-(c) per controller: collides without the subtask;  no point within r with it.
+(c) per controller: collides without the subtask;  no avoidance point within r with it (the
+    three-point ``collided``);  no point of the whole robot within r with it (``body_collided``,
+    the claim's own words; reported as not computed, and left out of the verdict, for tables
+    from before the metric existed).
 
 A metric table is ``{controller: {metric: (N,) array}}`` with at least ``status`` and the metrics
 a rule uses; tables that are compared hold the same samples in the same order.
@@ -115,10 +118,20 @@ def _rates(t: Mapping[str, np.ndarray]) -> dict:
     return out
 
 
-def _claim(key, statement, conditions: dict[str, np.ndarray], evidence: dict, text: str) -> dict:
-    fr = {k: _frac(v) for k, v in conditions.items()}
-    return {"key": key, "statement": statement, "verdict": verdict(list(fr.values())), "conditions": fr,
-            "evidence": evidence, "text": text}
+def _claim(key, statement, conditions: dict[str, np.ndarray | None], evidence: dict, text: str) -> dict:
+    """A verdict on the conditions' fractions; a condition given as None could not be computed
+    (its metric is missing): its fraction is NaN, it is listed under ``not_computed`` and the
+    verdict is taken on the others."""
+    fr = {k: (float("nan") if v is None else _frac(v)) for k, v in conditions.items()}
+    missing = [k for k, v in conditions.items() if v is None]
+    return {"key": key, "statement": statement, "verdict": verdict([v for k, v in fr.items() if k not in missing]),
+            "conditions": fr, "not_computed": missing, "evidence": evidence, "text": text}
+
+
+def _has(t: Mapping[str, np.ndarray], metric: str) -> bool:
+    """Whether every sample of ``t`` holds ``metric`` (False for a table from before it existed,
+    or one whose missing samples :func:`hyriso_jax.sweep.load_results` filled with NaN)."""
+    return metric in t and bool(np.all(np.isfinite(np.asarray(t[metric], dtype=float))))
 
 
 def judge_a(t: Table) -> dict:
@@ -178,8 +191,11 @@ def judge_c(without: Table, with_: Table, r: float) -> dict:
     cond, ev, parts = {}, {"r": float(r)}, []
     for c in ("adaptive", "robust"):
         off, on = without[c], with_[c]
+        body = _has(on, "body_collided")
         cond[f"{c} collides without subtask"] = _ok(off) & np.asarray(off["collided"], bool)
         cond[f"{c} clear of r with subtask"] = _ok(on) & ~np.asarray(on["collided"], bool)
+        cond[f"{c} whole body clear of r with subtask"] = (
+            _ok(on) & ~np.asarray(on["body_collided"], float).astype(bool) if body else None)
         ev[c] = {"collision_rate_without": _frac(np.asarray(off["collided"], bool)),
                  "collision_rate_with": _frac(np.asarray(on["collided"], bool)),
                  "failure_rate_without": _frac(np.asarray(off["status"]) != 0),
@@ -188,10 +204,22 @@ def judge_c(without: Table, with_: Table, r: float) -> dict:
                  "median_min_distance_with": _median(on["min_obstacle_distance"]),
                  "min_min_distance_with": float(np.nanmin(np.asarray(on["min_obstacle_distance"], float)))}
         e = ev[c]
-        parts.append(f"{c}: collisions {e['collision_rate_without']:.0%} without / {e['collision_rate_with']:.0%} with "
-                     f"the subtask (median min distance {e['median_min_distance_without']:.3g} / "
-                     f"{e['median_min_distance_with']:.3g} m, r = {r:g}; failures {e['failure_rate_without']:.0%} / "
-                     f"{e['failure_rate_with']:.0%})")
+        text = (f"{c}: collisions {e['collision_rate_without']:.0%} without / {e['collision_rate_with']:.0%} with "
+                f"the subtask (median min distance {e['median_min_distance_without']:.3g} / "
+                f"{e['median_min_distance_with']:.3g} m, r = {r:g}; failures {e['failure_rate_without']:.0%} / "
+                f"{e['failure_rate_with']:.0%})")
+        if body:
+            e["body_collision_rate_with"] = _frac(np.asarray(on["body_collided"], float).astype(bool))
+            e["median_min_body_distance_with"] = _median(on["min_body_distance"])
+            e["min_min_body_distance_with"] = float(np.nanmin(np.asarray(on["min_body_distance"], float)))
+            text += (f", whole body: collisions {e['body_collision_rate_with']:.0%} with the subtask (median min "
+                     f"distance {e['median_min_body_distance_with']:.3g} m, least {e['min_min_body_distance_with']:.3g} m)")
+        else:
+            text += ", whole body: not computed (results from before min_body_distance)"
+        if _has(off, "body_collided"):
+            e["body_collision_rate_without"] = _frac(np.asarray(off["body_collided"], float).astype(bool))
+            e["median_min_body_distance_without"] = _median(off["min_body_distance"])
+        parts.append(text)
     ev["n"] = _n(without)
     return _claim("c", "without the subtask the robot collides with the obstacles; with it no point comes within r",
                   cond, ev, "; ".join(parts))

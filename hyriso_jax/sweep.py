@@ -32,7 +32,8 @@ from .simulation import resolve_solver
 from .uncertainty import UncertaintyModel
 
 STAT_METRICS = ("rms_error", "rms_error_after_transient", "max_error_after_transient", "final_error", "effort",
-                "min_obstacle_distance", "time_inside_r", "min_singular_value_J", "n_steps", "theta_error_norm")
+                "min_obstacle_distance", "time_inside_r", "min_body_distance", "min_body_clearance", "min_singular_value_J",
+                "n_steps", "theta_error_norm")
 # 2: metrics gained t_near_singular; 3: controllers, references, subtasks and solvers as classes
 # (the fingerprint hashes their structure, so a version-2 folder's fingerprint cannot be recomputed)
 MANIFEST_VERSION = 3
@@ -272,13 +273,27 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
 
 
 def load_results(out: str | Path) -> dict[str, np.ndarray]:
-    """All finished chunks of a sweep folder, concatenated in sample order."""
+    """All finished chunks of a sweep folder, concatenated in sample order.
+
+    A metric that only some chunks hold (a folder begun before the metric existed and resumed
+    after) is NaN on the samples of the others (as float; a boolean metric becomes 0.0 / 1.0 /
+    NaN); a metric that no chunk holds is absent."""
     out = Path(out)
     files = sorted((out / "chunks").glob("chunk_*.npz"))
     parts = [{_new_name(k): v for k, v in np.load(f).items()} for f in files]
     if not parts:
         return {}
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    keys = list(dict.fromkeys(k for p in parts for k in p))
+    res = {}
+    for k in keys:
+        if all(k in p for p in parts):
+            res[k] = np.concatenate([p[k] for p in parts])
+            continue
+        like = next(p[k] for p in parts if k in p)
+        n = [len(p["index"]) for p in parts]
+        res[k] = np.concatenate([p[k].astype(float) if k in p else np.full((m, *like.shape[1:]), np.nan)
+                                 for p, m in zip(parts, n)])
+    return res
 
 
 def _new_name(key: str) -> str:
@@ -313,6 +328,7 @@ def aggregate(out: str | Path, cfg: SweepConfig) -> dict[str, Any]:
             "failure_rate": float((~ok[c]).mean()),
             "failures": [{"index": int(i), "reason": status_name(s)} for i, s in zip(idx[~ok[c]], status[~ok[c]])],
             "collision_rate": float(r[f"{c}/collided"][ok[c]].mean()) if ok[c].any() else float("nan"),
+            "body_collision_rate": _defined_rate(r.get(f"{c}/body_collided"), ok[c]),
             "bound_violation_rate": float((~r[f"{c}/bound_holds"]).mean()) if f"{c}/bound_holds" in r else float("nan"),
             "metrics": {m: _stats(_finite(r[f"{c}/{m}"][ok[c]])) for m in STAT_METRICS
                         if f"{c}/{m}" in r and np.isfinite(r[f"{c}/{m}"][ok[c]].astype(float)).any()},
@@ -344,6 +360,15 @@ def aggregate(out: str | Path, cfg: SweepConfig) -> dict[str, Any]:
         infl[c] = dict(sorted(scores.items(), key=lambda kv: -kv[1])[:5])
     summary["influence"] = infl
     return summary
+
+
+def _defined_rate(x, ok) -> float:
+    """Mean of a 0/1 metric over the ``ok`` samples; NaN if none, or if the metric is missing on
+    any of them (a folder from before the metric existed)."""
+    if x is None or not ok.any():
+        return float("nan")
+    x = np.asarray(x, dtype=float)[ok]
+    return float(x.mean()) if np.isfinite(x).all() else float("nan")
 
 
 def _finite(x):
@@ -381,12 +406,14 @@ def write_report(out: Path, summary: dict) -> None:
     lines = [f"# Sweep {summary['name']}", "", f"{summary['n_samples']} samples, {summary['n_failed']} failed in at least one controller,"
              f" {summary.get('wall_s', float('nan')):.1f} s of compute"
              + (f" (completed on {summary['devices']} device(s))." if "devices" in summary else "."), "",
-             "| controller | failure rate | collision rate | bound (11) violated | RMS error p5 | p50 | p95 | max |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| controller | failure rate | collision rate (3 points) | collision rate (whole body) | bound (11) violated "
+             "| RMS error p5 | p50 | p95 | max |",
+             "|---|---|---|---|---|---|---|---|---|"]
     nan_stats = {k: float("nan") for k in ("p5", "p50", "p95", "max")}
     for c, e in summary["controllers"].items():
         s = e["metrics"].get("rms_error", nan_stats)  # absent when every sample failed
-        lines.append(f"| {c} | {e['failure_rate']:.3g} | {e['collision_rate']:.3g} | {e['bound_violation_rate']:.3g} | "
+        body = e.get("body_collision_rate", float("nan"))  # NaN: not computed (a folder from before the metric)
+        lines.append(f"| {c} | {e['failure_rate']:.3g} | {e['collision_rate']:.3g} | {body:.3g} | {e['bound_violation_rate']:.3g} | "
                      f"{s['p5']:.4g} | {s['p50']:.4g} | {s['p95']:.4g} | {s['max']:.4g} |")
     lines += ["", "## Paired comparisons (same samples)", "", "| comparison | n | fraction A better | median A − B |", "|---|---|---|---|"]
     for k, v in summary["paired"].items():

@@ -337,6 +337,7 @@ def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[st
         ctrl = next(iter(summ["controllers"].values()))
         sweeps[label] = load_results(out / "evaluation" / label)
         res[f"{label}_sweep"] = {"failure_rate": ctrl["failure_rate"], "collision_rate": ctrl["collision_rate"],
+                                 "body_collision_rate": ctrl["body_collision_rate"],
                                  "rms_error": ctrl["metrics"].get("rms_error"),
                                  "rms_error_after_transient": ctrl["metrics"].get("rms_error_after_transient"),
                                  "effort": ctrl["metrics"].get("effort")}

@@ -150,6 +150,27 @@ def metric_table(ad=0.010, rb=0.012, ad_dist=0.050, rb_dist=0.013, collided=(Tru
     return m
 
 
+def test_claim_c_whole_body_condition():
+    """The eight runs' claim (c) lists the whole-body condition of each controller on its own; it
+    fails when the robot's body comes within r although the three points stay clear; metrics
+    without it (from before it) leave it out of the verdict."""
+    m = metric_table()
+    claim = judge_claims(m)[2]
+    assert claim.verdict == "reproduced" and claim.conditions["adaptive whole body clear of r with subtask"] is None
+    assert "whole body not computed" in claim.evidence
+    for n in RUN_NAMES:
+        m[n].update(body_collided=m[n]["collided"], min_body_distance=0.02 if m[n]["collided"] else 0.35)
+    assert judge_claims(m)[2].verdict == "reproduced"
+    m["lines_robust_subtask"].update(body_collided=True, min_body_distance=0.123)
+    claim = judge_claims(m)[2]
+    assert claim.verdict == "partly"
+    assert claim.conditions == {"adaptive collides without subtask": True, "adaptive clear of r with subtask": True,
+                                "adaptive whole body clear of r with subtask": True,
+                                "robust collides without subtask": True, "robust clear of r with subtask": True,
+                                "robust whole body clear of r with subtask": False}
+    assert "whole body with subtask 0.123 m (collides)" in claim.evidence
+
+
 def verdicts(m):
     claims = judge_claims(m)
     assert [c.key for c in claims] == ["a", "b", "c"]

@@ -117,6 +117,58 @@ def test_claim_c_holds_fails_partial():
     assert part["evidence"]["adaptive"]["collision_rate_with"] == 1.0
 
 
+def test_claim_c_whole_body_condition():
+    """The whole-body condition is its own: three points clear of r with the subtask but the arc
+    or a rigid link inside r fails it (and the verdict); tables without the whole-body metric (a
+    sweep folder from before it) report it as not computed and are judged on the rest."""
+    n = 20
+    yes, no = np.ones(n), np.zeros(n)
+    d = np.full(n, 0.5)
+    off = tab(adaptive={"collided": yes, "min_obstacle_distance": d}, robust={"collided": yes, "min_obstacle_distance": d})
+    body_hit = np.where(np.arange(n) < 15, 1.0, 0.0)  # 75 % of the plants touch an obstacle with the arc
+
+    def on(body_a, body_r, dist=0.25):
+        m = lambda b: {"collided": no, "min_obstacle_distance": d, "body_collided": b, "min_body_distance": np.full(n, dist)}  # noqa: E731
+        return tab(adaptive=m(body_a), robust=m(body_r))
+
+    clear = study.judge_c(off, on(no, no, 0.35), 0.3)
+    assert clear["verdict"] == REPRO and clear["not_computed"] == []
+    assert clear["conditions"]["robust whole body clear of r with subtask"] == 1.0
+    hit = study.judge_c(off, on(body_hit, no), 0.3)
+    assert hit["verdict"] == PARTLY
+    assert hit["conditions"]["adaptive clear of r with subtask"] == 1.0
+    assert hit["conditions"]["adaptive whole body clear of r with subtask"] == pytest.approx(0.25)
+    assert hit["evidence"]["adaptive"]["body_collision_rate_with"] == pytest.approx(0.75)
+    assert "whole body: collisions 75% with the subtask" in hit["text"]
+    old = study.judge_c(off, tab(adaptive={"collided": no, "min_obstacle_distance": d},
+                                 robust={"collided": no, "min_obstacle_distance": d}), 0.3)
+    assert old["verdict"] == REPRO
+    assert old["not_computed"] == ["adaptive whole body clear of r with subtask", "robust whole body clear of r with subtask"]
+    assert np.isnan(old["conditions"]["adaptive whole body clear of r with subtask"])
+    assert "whole body: not computed" in old["text"]
+    # a folder resumed after the metric existed: NaN on the older chunks' samples -> not computed
+    part = on(np.where(np.arange(n) < 4, np.nan, 0.0), no)
+    assert study.judge_c(off, part, 0.3)["not_computed"] == ["adaptive whole body clear of r with subtask"]
+
+
+def test_claim_c_on_a_committed_folder_from_before_the_whole_body_metric():
+    """The committed N = 1000 study's ±20 % line-segment sweeps hold no whole-body metric: they
+    load, the whole-body conditions are not computed, and the rest is the committed verdict."""
+    from hyriso_jax.sweep import load_results
+
+    base = ROOT / "benchmarks" / "reproduction_study_n1000"
+    if not (base / "sweeps" / "pm20_lines_on" / "chunks").is_dir():
+        pytest.skip("the committed study's sweep folders are not in this checkout")
+    t = {k: study.table_from_results(load_results(base / "sweeps" / f"pm20_lines_{k}"), ("adaptive", "robust"))
+         for k in ("off", "on")}
+    assert "body_collided" not in t["on"]["adaptive"]
+    c = study.judge_c(t["off"], t["on"], 0.3)
+    committed = json.loads((base / "results.json").read_text())["claims"]["pm20"][2]
+    assert c["verdict"] == committed["verdict"]
+    assert len(c["not_computed"]) == 2
+    assert {k: v for k, v in c["conditions"].items() if k not in c["not_computed"]} == committed["conditions"]
+
+
 @pytest.mark.parametrize("case", range(6))
 def test_one_plant_reduces_to_the_paper_rules(case):
     """On the nominal plant the study's verdicts are hyriso_jax.paper.judge_claims'."""
@@ -127,7 +179,10 @@ def test_one_plant_reduces_to_the_paper_rules(case):
         m[name] = {k: float(10 ** rng.uniform(-2.5, -0.5)), "status": 0, "collided": False, "min_obstacle_distance": 1.0}
     for name in ("lines_adaptive", "lines_robust", "lines_adaptive_subtask", "lines_robust_subtask"):
         col = bool(rng.integers(2))
+        body = col or bool(rng.integers(2))  # the whole body collides whenever a point does
         m[name] = {k: 0.01, "status": 0, "collided": col, "min_obstacle_distance": 0.2 if col else 0.4}
+        if case % 3:  # and metrics without the whole-body ones (from before them)
+            m[name].update(body_collided=body, min_body_distance=0.1 if body else 0.35)
     paper = [c.verdict for c in judge_claims(m)]
     nt = lambda a, r: study.nominal_table(m, {"adaptive": a, "robust": r})  # noqa: E731
     mine = [study.judge_a(nt("circle_adaptive", "circle_robust"))["verdict"],

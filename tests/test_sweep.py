@@ -359,6 +359,39 @@ def test_older_manifest_version_needs_upgrade_and_old_names_are_read(full, tmp_p
         np.testing.assert_array_equal(r[k], arrays[k], err_msg=k)
 
 
+def test_folder_from_before_the_whole_body_metrics_loads_and_aggregates(cfg, full, tmp_path):
+    """Chunk files without the whole-body metrics (written before they existed) load: the
+    metrics are absent, or NaN on the samples of such chunks if other chunks hold them (a folder
+    resumed after); the summary's body_collision_rate is then NaN, and the report is written."""
+    body = ("adaptive/min_body_distance", "adaptive/min_body_clearance", "adaptive/body_collided")
+    chunks = sorted((full[0] / "chunks").glob("chunk_*.npz"))
+    new = load_results(full[0])
+    assert all(k in new for k in body)
+    for strip in (chunks, chunks[:1]):
+        d = tmp_path / f"strip{len(strip)}"
+        (d / "chunks").mkdir(parents=True)
+        (d / "manifest.json").write_text((full[0] / "manifest.json").read_text())
+        for c in chunks:
+            with np.load(c) as z:
+                arrays = {k: z[k] for k in z.files if not (c in strip and k.startswith("adaptive/") and "body" in k)}
+            np.savez(d / "chunks" / c.name, **arrays)
+        r = load_results(d)
+        np.testing.assert_array_equal(r["adaptive/rms_error"], new["adaptive/rms_error"])
+        s = hyriso_jax.sweep.aggregate(d, cfg)
+        assert np.isnan(s["controllers"]["adaptive"]["body_collision_rate"])
+        assert s["controllers"]["adaptive"]["collision_rate"] == pytest.approx(0.0)
+        if len(strip) == len(chunks):
+            assert not any(k in r for k in body)
+        else:
+            n_old = len(np.load(strip[0])["index"])
+            for k in body:
+                x = r[k]
+                assert x.dtype == float and np.isnan(x[:n_old]).all(), k
+                np.testing.assert_array_equal(x[n_old:], new[k][n_old:].astype(float))
+        hyriso_jax.sweep.write_report(d, s)
+        assert "| adaptive |" in (d / "report.md").read_text()
+
+
 def test_lanes_is_the_old_name_of_sequential(tmp_path):
     """A sweep file with layout = "lanes" still loads, with a FutureWarning, as "sequential"."""
     p = tmp_path / "sweep.toml"
@@ -484,6 +517,7 @@ def test_summary_json_contents(cli_sweep):
         assert e["failure_rate"] == pytest.approx((~ok[c]).mean())
         assert 0.0 <= e["collision_rate"] <= 1.0
         assert e["collision_rate"] == pytest.approx(r[f"{c}/collided"][ok[c]].mean())
+        assert e["body_collision_rate"] == pytest.approx(r[f"{c}/body_collided"][ok[c]].mean())
         for m in ("rms_error", "final_error", "effort", "n_steps", "theta_error_norm"):
             assert set(e["metrics"][m]) == set(STAT_KEYS), (c, m)
             x = r[f"{c}/{m}"][ok[c]].astype(float)
