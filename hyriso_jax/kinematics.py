@@ -107,19 +107,22 @@ def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 
 
     A link is its centreline: a rigid link the segment from its base to its tip, a soft link the
     constant-curvature arc σ ↦ (point at arc fraction σ), σ ∈ [0, 1], of the conventions (a
-    segment at θ = 0).  A rigid link's distance is that to the projection onto its segment.  For
-    a soft link, in the frame of its base with tangent t = [sin φ, cos φ], normal
-    n = [cos φ, −sin φ] and curvature κ = θ/L, the arc is s ↦ (sin κs, 1 − cos κs)/κ,
-    s ∈ [0, L], on the circle of centre (0, 1/κ) and radius 1/|κ|.  A point at (a, b) in that
-    frame is nearest to the circle at arc length s* = atan2(κa, 1 − κb)/κ (one turn on, if
-    negative, on an arc of more than half a turn), at the distance
-    ``|w − 1|/|κ| = |κa² − 2b + κb²| / (w + 1)``, w = ‖(κa, 1 − κb)‖.  If s* lies on the arc
-    that is the distance; otherwise the nearest point is an end of the arc (the distance to the
-    circle grows with the angle from κs*), and the distance is the smaller of those to the base
-    and the tip.  Exact to rounding for any bending, and regular at κ = 0: the second form has no
-    division by κ, and for small z = κa/(1 − κb) (1 − κb > 0) s* is evaluated as
-    ``a/(1 − κb) · (1 − z²/3)`` (atan(z)/z to below 1e-16), so that κ → 0 gives the segment's
-    projection s* = a and the distance |b|.  Not meant for differentiation (the metrics use it).
+    segment at θ = 0).  A rigid link's distance is that to the projection onto its segment.
+
+    A soft link, mirrored if need be so that it bends by θ ≥ 0: in the frame of its base, with
+    tangent t = [sin φ, cos φ] and the normal n toward which it bends, curvature κ = θ/L, the arc
+    is s ↦ (sin κs, 1 − cos κs)/κ, s ∈ [0, L], on the circle of centre (0, 1/κ) and radius
+    1/κ.  A point at (a, b) in that frame is nearest to the circle at the circle's point in
+    direction (κa, 1 − κb) from the centre's antipode, i.e. at the angle ψ* of
+    (x, y) = (1 − κb, κa), at the distance ``|w − 1|/κ = |κa² − 2b + κb²| / (w + 1)``,
+    w = ‖(x, y)‖.  That point lies on the arc iff ψ* ∈ [0, θ] (mod 2π): for θ ≤ π iff a ≥ 0 and
+    ``C = a cos θ − L·(sin θ/θ)·x ≤ 0`` (C is (y cos θ − x sin θ)/κ, the side of the end
+    direction), for π < θ < 2π iff a ≥ 0 or C ≤ 0, always for θ ≥ 2π.  Otherwise the nearest
+    point is an end of the arc (the distance to the circle grows with the angle from ψ*), and
+    the distance is the smaller of those to the base and the tip.  Exact to rounding for any
+    bending, and regular at θ = 0, where no expression divides by κ and the test is 0 ≤ a ≤ L
+    (the segment's projection) with the distance |b|.  Not meant for differentiation (the
+    metrics use it).
     """
     f = link_frames(robot, q)
     soft = np.asarray(robot.structure.chain_matrices[2]) > 0
@@ -131,21 +134,21 @@ def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 
     L = robot.lengths[:, None]
     ar, Lr = a[rigid_i], L[rigid_i]
     d_rigid = (ar - jnp.clip(ar, 0.0, Lr)) ** 2 + b[rigid_i] ** 2
-    a, b, L, rel = a[soft_i], b[soft_i], L[soft_i], rel[soft_i]
-    k = f.bend[soft_i][:, None] / L
-    x, y = 1.0 - k * b, k * a
-    pos = x > 0
-    z = y / jnp.where(pos, x, 1.0)
-    series = pos & (jnp.abs(z) < 1e-4)  # includes κ = 0; elsewhere κ ≠ 0
-    s = jnp.where(series, a / jnp.where(pos, x, 1.0) * (1.0 - z * z / 3.0),
-                  jnp.arctan2(y, x) / jnp.where(series, 1.0, k))
-    turn = jnp.abs(k) * L > jnp.pi
-    s = jnp.where(turn & (s < 0), s + 2 * jnp.pi / jnp.where(turn, jnp.abs(k), 1.0), s)
-    w = jnp.sqrt(x * x + y * y)
+    a, L, rel = a[soft_i], L[soft_i], rel[soft_i]
+    th = f.bend[soft_i][:, None]
+    b = jnp.where(th < 0, -b[soft_i], b[soft_i])  # mirrored: bending toward +b
+    th = jnp.abs(th)
+    k = th / L
+    x = 1.0 - k * b
+    w = jnp.sqrt(x * x + (k * a) ** 2)
     d_circle = ((k * a * a - 2.0 * b + k * b * b) / (w + 1.0)) ** 2
+    tiny = th < 1e-4
+    sinc = jnp.where(tiny, 1.0 - th * th / 6.0, jnp.sin(th) / jnp.where(tiny, 1.0, th))  # error < θ⁴/120
+    C = a * jnp.cos(th) - L * sinc * x
+    on_arc = jnp.where(th <= jnp.pi, (a >= 0) & (C <= 0), (th >= 2 * jnp.pi) | (a >= 0) | (C <= 0))
     tip = (f.base + f.segments)[soft_i]
     d_ends = jnp.minimum(jnp.sum(rel**2, axis=-1), jnp.sum((points[None, :, :] - tip[:, None, :]) ** 2, axis=-1))
-    d_soft = jnp.where((s >= 0) & (s <= L), d_circle, d_ends)
+    d_soft = jnp.where(on_arc, d_circle, d_ends)
     order = np.argsort(np.concatenate([rigid_i, soft_i]))  # back to link order
     return jnp.sqrt(jnp.concatenate([d_rigid, d_soft])[order])
 
