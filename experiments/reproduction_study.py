@@ -507,7 +507,8 @@ def report_markdown(res: dict, a, wall: float, compute: float, plan: list[Part])
         L.append(f"**{lab}**")
         L.append("")
         for c in res["claims"][t]:
-            conds = ", ".join(f"{k}: {v:.0%}" for k, v in c["conditions"].items())
+            conds = ", ".join(f"{k}: {'not computed' if k in c.get('not_computed', ()) else f'{v:.0%}'}"
+                              for k, v in c["conditions"].items())
             L.append(f"- ({c['key']}) {c['verdict']} — {c['text']}. Conditions: {conds}.")
         L.append("")
     L += [f"![claims]({FIGURES['claims']})", "",
