@@ -664,6 +664,12 @@ def _pct(x, f=".1%"):
     return _g(x, f)
 
 
+def _condition_cell(c: dict, cond: str) -> str:
+    if cond in c.get("not_computed", ()):
+        return "not computed"
+    return f"{c['conditions'][cond]:.1%} ({c['condition_verdicts'][cond]})"
+
+
 def _claims_section(res: dict, HOLDS: float, FAILS: float) -> list[str]:
     from hyriso_jax.paper import VERDICTS
 
@@ -679,9 +685,8 @@ def _claims_section(res: dict, HOLDS: float, FAILS: float) -> list[str]:
         cs = [res["claims"][t][i] for t, _ in tags]
         for j, cond in enumerate(cs[0]["conditions"]):
             head = f"({cs[0]['key']}) {cs[0]['statement']}" if j == 0 else ""
-            L.append(f"| {head} | {cond} | " + " | ".join(
-                f"{c['conditions'][cond]:.1%} ({c['condition_verdicts'][cond]})" for c in cs) + " |")
-            if (all(c["condition_verdicts"][cond] == VERDICTS[2] for c in cs)
+            L.append(f"| {head} | {cond} | " + " | ".join(_condition_cell(c, cond) for c in cs) + " |")
+            if (all(c["condition_verdicts"].get(cond) == VERDICTS[2] for c in cs)
                     and any(c["verdict"] != VERDICTS[2] for c in cs)):
                 hidden.append((cs, cond))
         L.append(f"| | **merged** ({rule}) | " + " | ".join(f"**{c['verdict']}**" for c in cs) + " |")
@@ -713,7 +718,8 @@ def _claims_section(res: dict, HOLDS: float, FAILS: float) -> list[str]:
         L.append(f"**{lab}**")
         L.append("")
         for c in res["claims"][t]:
-            conds = ", ".join(f"{k}: {v:.0%}" for k, v in c["conditions"].items())
+            conds = ", ".join(f"{k}: {'not computed' if k in c.get('not_computed', ()) else f'{v:.0%}'}"
+                              for k, v in c["conditions"].items())
             L.append(f"- ({c['key']}) {c['verdict']} — {c['text']}. Conditions: {conds}.")
         L.append("")
     return L

@@ -102,6 +102,57 @@ def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sig
     return f.base[idx] + ell[:, None] * _direction(f.phi[idx] + 0.5 * soft * st)
 
 
+def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 2"]) -> Float[Array, "n_links m"]:
+    """``(n_links, m)``: the distance from each point to each whole link, in closed form.
+
+    A link is its centreline: a rigid link the segment from its base to its tip, a soft link the
+    constant-curvature arc σ ↦ (point at arc fraction σ), σ ∈ [0, 1], of the conventions (a
+    segment at θ = 0).  A rigid link's distance is that to the projection onto its segment.
+
+    A soft link, mirrored if need be so that it bends by θ ≥ 0: in the frame of its base, with
+    tangent t = [sin φ, cos φ] and the normal n toward which it bends, curvature κ = θ/L, the arc
+    is s ↦ (sin κs, 1 − cos κs)/κ, s ∈ [0, L], on the circle of centre (0, 1/κ) and radius
+    1/κ.  A point at (a, b) in that frame is nearest to the circle at the circle's point in
+    direction (κa, 1 − κb) from the centre's antipode, i.e. at the angle ψ* of
+    (x, y) = (1 − κb, κa), at the distance ``|w − 1|/κ = |κa² − 2b + κb²| / (w + 1)``,
+    w = ‖(x, y)‖.  That point lies on the arc iff ψ* ∈ [0, θ] (mod 2π): for θ ≤ π iff a ≥ 0 and
+    ``C = a cos θ − L·(sin θ/θ)·x ≤ 0`` (C is (y cos θ − x sin θ)/κ, the side of the end
+    direction), for π < θ < 2π iff a ≥ 0 or C ≤ 0, always for θ ≥ 2π.  Otherwise the nearest
+    point is an end of the arc (the distance to the circle grows with the angle from ψ*), and
+    the distance is the smaller of those to the base and the tip.  Exact to rounding for any
+    bending, and regular at θ = 0, where no expression divides by κ and the test is 0 ≤ a ≤ L
+    (the segment's projection) with the distance |b|.  Not meant for differentiation (the
+    metrics use it).
+    """
+    f = link_frames(robot, q)
+    soft = np.asarray(robot.structure.chain_matrices[2]) > 0
+    rigid_i, soft_i = np.flatnonzero(~soft), np.flatnonzero(soft)
+    sn, cs = jnp.sin(f.phi)[:, None], jnp.cos(f.phi)[:, None]
+    rel = points[None, :, :] - f.base[:, None, :]  # (n_links, m, 2)
+    a = rel[..., 0] * sn + rel[..., 1] * cs
+    b = rel[..., 0] * cs - rel[..., 1] * sn
+    L = robot.lengths[:, None]
+    ar, Lr = a[rigid_i], L[rigid_i]
+    d_rigid = (ar - jnp.clip(ar, 0.0, Lr)) ** 2 + b[rigid_i] ** 2
+    a, L, rel = a[soft_i], L[soft_i], rel[soft_i]
+    th = f.bend[soft_i][:, None]
+    b = jnp.where(th < 0, -b[soft_i], b[soft_i])  # mirrored: bending toward +b
+    th = jnp.abs(th)
+    k = th / L
+    x = 1.0 - k * b
+    w = jnp.sqrt(x * x + (k * a) ** 2)
+    d_circle = ((k * a * a - 2.0 * b + k * b * b) / (w + 1.0)) ** 2
+    tiny = th < 1e-4
+    sinc = jnp.where(tiny, 1.0 - th * th / 6.0, jnp.sin(th) / jnp.where(tiny, 1.0, th))  # error < θ⁴/120
+    C = a * jnp.cos(th) - L * sinc * x
+    on_arc = jnp.where(th <= jnp.pi, (a >= 0) & (C <= 0), (th >= 2 * jnp.pi) | (a >= 0) | (C <= 0))
+    tip = (f.base + f.segments)[soft_i]
+    d_ends = jnp.minimum(jnp.sum(rel**2, axis=-1), jnp.sum((points[None, :, :] - tip[:, None, :]) ** 2, axis=-1))
+    d_soft = jnp.where(on_arc, d_circle, d_ends)
+    order = np.argsort(np.concatenate([rigid_i, soft_i]))  # back to link order
+    return jnp.sqrt(jnp.concatenate([d_rigid, d_soft])[order])
+
+
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
     """``(2,)``: the task-space tip position X = h(q)."""
     return link_frames(robot, q).tip
