@@ -108,11 +108,23 @@ def damped_pinv(J: Float[Array, "2 n"], threshold, max_damping):
 
 
 def damped_pinv_unrolled(J: list, threshold, max_damping):
-    """:func:`damped_pinv` on ``[2][n]`` scalars; J⁺ as ``[n][2]`` scalars."""
+    """:func:`damped_pinv` on ``[2][n]`` scalars; J⁺ as ``[n][2]`` scalars.
+
+    σ_min² is the smaller eigenvalue of G = JJᵀ; in float32 it is det G / λ_max with det G the
+    sum of the squared 2 × 2 minors of J (Cauchy–Binet), since the difference
+    (a + c)/2 − half-gap cancels to ~ε‖J‖² (σ_min below ~1e-3 would be noise there)."""
     a, b, c = _u.dot(J[0], J[0]), _u.dot(J[0], J[1]), _u.dot(J[1], J[1])  # G = J Jᵀ
-    half_gap = jnp.sqrt(jnp.maximum(0.25 * (a - c) ** 2 + b * b, 1e-300))
-    lam_min = jnp.maximum(0.5 * (a + c) - half_gap, 0.0)
-    smin = jnp.sqrt(jnp.maximum(lam_min, 1e-300))
+    dtype = jnp.result_type(a)
+    tiny = max(1e-300, float(jnp.finfo(dtype).tiny))  # keeps sqrt differentiable at 0 (1e-300 is 0 in float32)
+    half_gap = jnp.sqrt(jnp.maximum(0.25 * (a - c) ** 2 + b * b, tiny))
+    if jnp.finfo(dtype).bits >= 64:
+        lam_min = jnp.maximum(0.5 * (a + c) - half_gap, 0.0)
+    else:
+        n = len(J[0])
+        det = _u.add(*(_u.mul(m, m) for m in (_u.sub(_u.mul(J[0][i], J[1][j]), _u.mul(J[0][j], J[1][i]))
+                                              for i in range(n) for j in range(i + 1, n))))
+        lam_min = det / jnp.maximum(0.5 * (a + c) + half_gap, tiny)
+    smin = jnp.sqrt(jnp.maximum(lam_min, tiny))
     safe_thr = jnp.where(threshold > 0, threshold, 1.0)
     mu2 = jnp.where(smin < threshold, max_damping**2 * (1.0 - (smin / safe_thr) ** 2), 0.0)
     a, c = a + mu2, c + mu2

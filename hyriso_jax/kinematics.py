@@ -4,7 +4,7 @@ Convention: an absolute orientation φ points along ``[sin φ, cos φ]`` (zero =
 toward +x).  A soft link of length L bending by θ has chord length ``L·S(θ)`` with
 ``S(θ) = sin(θ/2)/(θ/2)`` along ``φ + θ/2``; its point at arc fraction σ is the tip formula with
 ``L → σL``, ``θ → σθ``.  Everything is smooth at θ = 0 (``S`` switches to its Taylor series
-there), so first and second derivatives stay finite and continuous.
+there, over a wider range in float32), so first and second derivatives stay finite and continuous.
 """
 
 from __future__ import annotations
@@ -19,13 +19,19 @@ from jaxtyping import Array, Float
 from . import _unrolled as _u
 from .robot import Robot
 
-_SERIES_BELOW = 0.1  # |x| below which S(x) uses its Taylor series (truncation error < 1e-20)
+# |x| below which S(x) uses its Taylor series: 0.1 in float64 (truncation error < 1e-20); 1.0 in
+# float32 (truncation < 3e-11), since the direct form's derivatives cancel (S'' loses ~ε/x⁴:
+# 3e-5 absolute at x = 0.1 in float32, 4e-7 above x = 1)
+_SERIES_BELOW = 0.1
+_SERIES_BELOW_SINGLE = 1.0
 
 
 def chord_factor(x: Float[Array, "..."]) -> Float[Array, "..."]:
-    """``S(x) = sin(x/2)/(x/2)``, smooth with exact derivatives of every order at ``x = 0``."""
+    """``S(x) = sin(x/2)/(x/2)``, smooth with exact derivatives of every order at ``x = 0``
+    (its Taylor series below |x| = 0.1, in float32 below |x| = 1)."""
     x2 = x * x
-    small = jnp.abs(x) < _SERIES_BELOW
+    double = jnp.finfo(jnp.result_type(x)).bits >= 64
+    small = jnp.abs(x) < (_SERIES_BELOW if double else _SERIES_BELOW_SINGLE)
     # 1 - x²/24 + x⁴/1920 - x⁶/322560 + x⁸/92897280  (sin(y)/y with y = x/2)
     series = 1.0 + x2 * (-1.0 / 24 + x2 * (1.0 / 1920 + x2 * (-1.0 / 322560 + x2 * (1.0 / 92897280))))
     safe = jnp.where(small, 1.0, x)  # double-where: no 0/0 in the unused branch's derivative

@@ -52,9 +52,10 @@ def run_metrics(traj: Trajectory, scenario: Scenario, transient: float = 4.0,
     w = traj.valid.astype(t.dtype)
     en2 = jnp.sum(jnp.where(traj.valid[:, None], traj.e, 0.0) ** 2, -1)
     en = jnp.sqrt(en2)
-    duration = jnp.maximum(trapezoid(jnp.ones_like(t), t, w), 1e-300)
+    tiny = max(1e-300, float(jnp.finfo(t.dtype).tiny))  # 1e-300 would be 0 in float32
+    duration = jnp.maximum(trapezoid(jnp.ones_like(t), t, w), tiny)
     late = w * (t >= transient)
-    late_duration = jnp.maximum(trapezoid(jnp.ones_like(t), t, late), 1e-300)
+    late_duration = jnp.maximum(trapezoid(jnp.ones_like(t), t, late), tiny)
     last = jnp.argmax(jnp.where(traj.valid, t, -jnp.inf))
     out = {
         "rms_error": jnp.sqrt(trapezoid(en2, t, w) / duration),
