@@ -252,7 +252,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
             for i in range(scipy_n):
                 sc = model.sample_scenario(sample_key(0, 10_000 + i), rc.scenario)
                 rci = RunConfig("scipy", sc, rc.solver, "bench")
-                wall, q_end, nfev, status = _scipy_solve(rci, rc.solver.rtol, rc.solver.atol, scipy_repeat)
+                wall, q_end, nfev, status = _scipy_solve(rci, *rc.solver.tolerances(), scipy_repeat)
                 scipy_times.append(wall)
                 tr = hj_simulate(rci)
                 valid = np.asarray(tr.valid)
@@ -269,7 +269,7 @@ def bench_batch(quick: bool, batch_sizes: dict[str, list[int]], horizon: float, 
         out[entry] = {"rows": rows, "python_loop_per_sample_s": loop_per, "lsoda_per_sample_s": scipy_per, "lsoda_repeat": scipy_repeat,
                      "lsoda_tip_difference_m": agree, "horizon_s": horizon, "solver": solver_name(resolve_solver(rc.solver, rc.scenario.controller)),
                      "layout": layout,
-                     "rtol": rc.solver.rtol, "atol": rc.solver.atol}
+                     **dict(zip(("rtol", "atol"), rc.solver.tolerances()))}
         print(f"  {kind}: python loop {loop_per:.3f}s/sample, LSODA {scipy_per:.3f}s/sample, tip agreement {agree}", flush=True)
         _release_compiled()
         save(out)

@@ -173,7 +173,7 @@ def sweep_config(part: Part, runs, a):
     # --solver auto (the committed N = 1000 study ran both on Tsit5, with the runaway event at
     # the then default ‖q̇‖ > 1 000; both are kept, so that its sweeps stay valid)
     make = SOLVERS[a.solver]
-    solver = dataclasses.replace(solver, n_save=n_save, solver=None if make is None else make(solver.rtol, solver.atol),
+    solver = dataclasses.replace(solver, n_save=n_save, solver=None if make is None else make(*solver.tolerances()),
                                  qd_stop=1e3)
     sc = dataclasses.replace(sc, t1=jnp.asarray(part.horizon, sc.t1.dtype))
     robot = sc.plant

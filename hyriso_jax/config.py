@@ -351,7 +351,8 @@ def solver_config(name: str = "auto", **settings) -> SolverConfig:
     try:
         base = SolverConfig(**settings)
         make = SOLVERS[name]
-        return SolverConfig(**{**settings, "solver": None if make is None else make(base.rtol, base.atol)})
+        tol = base.tolerances()  # the default float dtype's, which the loaded arrays have
+        return SolverConfig(**{**settings, "solver": None if make is None else make(*tol)})
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"solver: {exc}") from None
 
@@ -630,7 +631,7 @@ def load_tune(path: str | Path):
             if sol["solver"] not in SOLVERS:
                 raise ConfigError(f"{src}: solver.solver: unknown {sol['solver']!r}; allowed: {list(SOLVERS)}")
             make = SOLVERS[sol["solver"]]
-            sol["solver"] = None if make is None else make(run.solver.rtol, run.solver.atol)
+            sol["solver"] = None if make is None else make(*run.solver.tolerances())
         solver = dataclasses.replace(run.solver, **sol)
         unc = data.get("uncertainty", {"default": {"dist": "fixed"}})
         model = uncertainty_from_dict(unc, run.scenario.plant, f"{src}: uncertainty")

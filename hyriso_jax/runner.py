@@ -70,7 +70,7 @@ def execute(rc: RunConfig) -> RunResult:
     metrics = {k: (v.item() if v.ndim == 0 else v) for k, v in metrics.items()}
     metrics["status_name"] = status_name(metrics["status"])
     metrics["wall_s"] = wall
-    metrics["solver"] = solver_name(resolve_solver(rc.solver, rc.scenario.controller))
+    metrics["solver"] = solver_name(resolve_solver(rc.solver, rc.scenario.controller, rc.scenario.q0.dtype))
     return RunResult(rc.name, traj, metrics, wall, rc.solver)
 
 

@@ -4,7 +4,9 @@
 scenario is a pytree whose numeric leaves (plant parameters, gains, initial state, horizon,
 reference and obstacle data) never cause a retrace; ``SolverConfig`` is static.
 
-A solve never raises: it returns a status code (``STATUS``) next to the trajectory.  Terminal
+A compiled solve never raises: it returns a status code (``STATUS``) next to the trajectory.
+Tolerances are resolved per dtype (float64 or float32, :meth:`SolverConfig.tolerances`) when the
+solve is traced, and those the scenario's dtype cannot resolve are refused there.  Terminal
 events stop a run whose Jacobian becomes singular (σ_min(J) < ``sigma_stop``) or whose velocity
 runs away (‖q̇‖∞ > ``qd_stop`` or a non-finite state), so that one bad member of a vmapped batch
 does not keep the whole batch stepping to ``max_steps``.
@@ -76,7 +78,11 @@ class SolverConfig:
             controller at ``rtol``/``atol`` (see :func:`step_size_controller`).  An adaptive one
             is wrapped so that it steps onto the reference's and disturbance's breakpoints.
         rtol, atol: the tolerances of the default step-size controller and of the implicit
-            solvers' Newton iterations.
+            solvers' Newton iterations; None: the default of the scenario's dtype
+            (``DEFAULT_TOLERANCES``: 1e-6/1e-8 in float64, 1e-5/1e-5 in float32).  A value below
+            what the dtype resolves (:func:`tolerance_floor`: rtol 8 ε, atol 80 ε; in float32
+            9.5e-7 and 9.5e-6) is refused when the solve is traced, before any compute (see
+            :meth:`tolerances`).
         max_steps: the solver's step budget (status ``max_steps`` when exhausted).
         n_save: points on the uniform save grid (≥ 2).
         dt0: the first step (None: diffrax's estimate).
@@ -86,8 +92,8 @@ class SolverConfig:
     """
 
     solver: diffrax.AbstractSolver | None = None
-    rtol: float = 1e-6
-    atol: float = 1e-8
+    rtol: float | None = None
+    atol: float | None = None
     max_steps: int = 200_000
     n_save: int = 1201
     dt0: float | None = None
@@ -106,8 +112,11 @@ class SolverConfig:
                              f"(a PID controller at rtol/atol), got {self.stepsize_controller!r}")
         for name in ("rtol", "atol", "sigma_stop", "qd_stop"):
             v = getattr(self, name)
+            optional = name in ("rtol", "atol")  # None: the dtype's default
+            if v is None and optional:
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not v > 0:
-                raise ValueError(f"solver.{name}: expected a finite number > 0, got {v!r}")
+                raise ValueError(f"solver.{name}: expected a finite number > 0{' or None' if optional else ''}, got {v!r}")
         for name, low in (("max_steps", 1), ("n_save", 2)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -122,6 +131,75 @@ class SolverConfig:
         if self.checkpoints is not None and (isinstance(self.checkpoints, bool) or not isinstance(self.checkpoints, int)
                                              or not 1 <= self.checkpoints <= self.max_steps):
             raise ValueError(f"solver.checkpoints: must be in [1, max_steps = {self.max_steps}], got {self.checkpoints}")
+
+    def tolerances(self, dtype=None) -> tuple[float, float]:
+        """``(rtol, atol)`` of a closed loop computed in ``dtype`` (None: the process's default
+        float dtype, :func:`default_float_dtype`): the set values, or the dtype's
+        ``DEFAULT_TOLERANCES`` for those left None.
+
+        Raises ``ValueError`` naming the field and the dtype if a set value is below
+        :func:`tolerance_floor` (below it the solve gets no more accurate, and in float32 the
+        robust loop runs into ``max_steps``: docs/design.md, "float32"), likewise for the tolerances of a
+        ``diffrax.PIDController`` given as ``stepsize_controller``, and for a dtype other than
+        float32 and float64.  Pure Python on static values: :func:`solve` calls it when it is
+        traced, so a refusal comes before any compute and the check never retraces."""
+        dt = check_float_dtype(dtype)
+        floors = tolerance_floor(dt)
+        fix = "compute in float64: jax.config.update('jax_enable_x64', True) before creating any array"
+        out = []
+        for k, (name, value) in enumerate((("rtol", self.rtol), ("atol", self.atol))):
+            default = DEFAULT_TOLERANCES[dt.name][k]
+            if value is not None and value < floors[k]:
+                raise ValueError(
+                    f"solver.{name} = {value:g} is below what {dt.name} resolves in the closed loop ({name} >= "
+                    f"{floors[k]:.2g}, {TOLERANCE_FLOOR_EPS[k]} machine epsilons); raise solver.{name} (or leave it "
+                    f"unset: {default:g} in {dt.name}), or {fix}")
+            out.append(default if value is None else float(value))
+        ctrl = self.stepsize_controller
+        for k, name in enumerate(("rtol", "atol")):  # a PID controller of your own: its tolerances likewise
+            value = getattr(ctrl, name, None) if isinstance(ctrl, diffrax.PIDController) else None
+            if isinstance(value, (int, float)) and value < floors[k]:
+                raise ValueError(f"solver.stepsize_controller.{name} = {value:g} is below what {dt.name} resolves in "
+                                 f"the closed loop ({name} >= {floors[k]:.2g}, {TOLERANCE_FLOOR_EPS[k]} machine "
+                                 f"epsilons); raise it, or {fix}")
+        return out[0], out[1]
+
+
+# (rtol, atol) per dtype when the config leaves them None.  float64: the paper's; float32: the
+# pair at which all eight paper runs succeeded, seven of them in fewer steps than float64 at its
+# defaults, with the circles' tip paths within 1e-5 m of float64 (docs/design.md, "float32").
+DEFAULT_TOLERANCES = {"float64": (1e-6, 1e-8), "float32": (1e-5, 1e-5)}
+# The smallest (rtol, atol) a dtype resolves, in machine epsilons (float32: 9.5e-7, 9.5e-6;
+# float64: 1.8e-15, 1.8e-14).  The closed loop's error estimates and Newton corrections carry a
+# rounding noise that is absolute, of order ε times the state's size (O(1) in SI units and
+# radians) times the stiff loop's gains, so atol bounds what is resolved: in float32 at atol =
+# 8 ε two of the paper's robust runs ran into max_steps, at 80 ε none did.  The float64 values
+# are the same multiples (not measured at that limit).
+TOLERANCE_FLOOR_EPS = (8, 80)
+
+
+def default_float_dtype() -> jnp.dtype:
+    """The dtype of the arrays the library builds from Python numbers: float64 under
+    ``jax_enable_x64``, float32 otherwise (JAX's default; the library never changes it)."""
+    return jnp.dtype(jnp.result_type(float))
+
+
+def check_float_dtype(dtype=None) -> jnp.dtype:
+    """``dtype`` (None: :func:`default_float_dtype`) if the closed loop supports it (float32,
+    float64); a ``ValueError`` naming it otherwise."""
+    dt = default_float_dtype() if dtype is None else jnp.dtype(dtype)
+    if dt.name not in DEFAULT_TOLERANCES:
+        raise ValueError(f"the closed loop computes in float32 or float64; this scenario's arrays are {dt.name} "
+                         f"(its q0; cast every leaf, e.g. Robot.astype, or build it from Python numbers)")
+    return dt
+
+
+def tolerance_floor(dtype=None) -> tuple[float, float]:
+    """The smallest ``(rtol, atol)`` a closed loop in ``dtype`` (None: the default float dtype)
+    resolves: ``TOLERANCE_FLOOR_EPS`` machine epsilons (float32: 9.5e-7, 9.5e-6; float64:
+    1.8e-15, 1.8e-14)."""
+    eps = float(jnp.finfo(check_float_dtype(dtype)).eps)
+    return TOLERANCE_FLOOR_EPS[0] * eps, TOLERANCE_FLOOR_EPS[1] * eps
 
 
 # A save grid this long holds ~1 GB of trajectory per sample in float64: larger is a typo.
@@ -251,12 +329,14 @@ class Trajectory(eqx.Module):
 IMPLICIT_SOLVERS = (diffrax.AbstractImplicitSolver, ESDIRK5, Rodas4)
 
 
-def resolve_solver(config: SolverConfig, controller: AbstractController) -> diffrax.AbstractSolver:
+def resolve_solver(config: SolverConfig, controller: AbstractController, dtype=None) -> diffrax.AbstractSolver:
     """The solver a loop under ``controller`` runs on: ``config.solver``, or the controller's
-    :meth:`~hyriso_jax.controllers.AbstractController.default_solver` when that is None."""
+    :meth:`~hyriso_jax.controllers.AbstractController.default_solver` at the config's
+    tolerances in ``dtype`` (:meth:`SolverConfig.tolerances`; None: the default float dtype)
+    when that is None."""
     if config.solver is not None:
         return config.solver
-    return controller.default_solver(config.rtol, config.atol)
+    return controller.default_solver(*config.tolerances(dtype))
 
 
 def is_implicit(solver: diffrax.AbstractSolver) -> bool:
@@ -264,9 +344,10 @@ def is_implicit(solver: diffrax.AbstractSolver) -> bool:
     return isinstance(solver, IMPLICIT_SOLVERS)
 
 
-def step_size_controller(config: SolverConfig, solver, jumps: Array | None):
-    """``config.stepsize_controller``, or diffrax's PID controller at the config's tolerances,
-    stepping onto ``jumps`` if given.
+def step_size_controller(config: SolverConfig, solver, jumps: Array | None, dtype=None):
+    """``config.stepsize_controller``, or diffrax's PID controller at the config's tolerances in
+    ``dtype`` (:meth:`SolverConfig.tolerances`; None: the default float dtype), stepping onto
+    ``jumps`` if given.
 
     The default is an I controller (diffrax's default) for one-step methods; :class:`Adams`
     gets a PI controller and steps that at most double, since its error estimate is noisier from
@@ -275,7 +356,8 @@ def step_size_controller(config: SolverConfig, solver, jumps: Array | None):
     ctrl = config.stepsize_controller
     if ctrl is None:
         coefficients = dict(pcoeff=0.3, icoeff=0.3, factormax=2.0) if isinstance(solver, Adams) else {}
-        ctrl = diffrax.PIDController(rtol=config.rtol, atol=config.atol, **coefficients)
+        rtol, atol = config.tolerances(dtype)
+        ctrl = diffrax.PIDController(rtol=rtol, atol=atol, **coefficients)
     if jumps is None or not isinstance(ctrl, diffrax.AbstractAdaptiveStepSizeController):
         return ctrl
     return diffrax.ClipStepSizeController(ctrl, jump_ts=jumps)
@@ -314,24 +396,29 @@ def terminal_events(config: SolverConfig) -> diffrax.Event:
 def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | None = None,
           solver: diffrax.AbstractSolver | None = None, saveat: diffrax.SaveAt | None = None,
           extra_jumps=(), adjoint: diffrax.AbstractAdjoint | None = None) -> diffrax.Solution:
-    """``diffrax.diffeqsolve`` of the closed loop of ``sc`` from t = 0 to ``sc.t1`` (never raises).
+    """``diffrax.diffeqsolve`` of the closed loop of ``sc`` from t = 0 to ``sc.t1``.
+
+    Never raises once traced (a failed solve is a status); when traced it refuses, with a
+    ``ValueError``, a dtype other than float32/float64 and tolerances the dtype does not resolve
+    (:meth:`SolverConfig.tolerances`; both are static, so this costs nothing per call).
 
     By default the solution is saved on the uniform grid of ``config.n_save`` points, on
     :func:`resolve_solver`'s solver, with reverse-mode differentiation through
     ``diffrax.RecursiveCheckpointAdjoint``.  ``cost`` integrates a running cost along (its
     integrals in ``ys["cost"]``); ``extra_jumps`` are further times to step onto.
     """
+    dtype = sc.q0.dtype
+    config.tolerances(dtype)  # an unsupported dtype, or tolerances it does not resolve: refused at trace time
     y0 = initial_state(sc)
     args = sc
     if cost is not None:
         y0["cost"] = cost.initial(sc)
         args = (sc, cost)
-    dtype = sc.q0.dtype
     t0 = jnp.zeros((), dtype)
     if saveat is None:
         saveat = diffrax.SaveAt(ts=jnp.linspace(t0, sc.t1, config.n_save))
-    solver = resolve_solver(config, sc.controller) if solver is None else solver
-    stepsize = step_size_controller(config, solver, jump_times(sc, extra_jumps))
+    solver = resolve_solver(config, sc.controller, dtype) if solver is None else solver
+    stepsize = step_size_controller(config, solver, jump_times(sc, extra_jumps), dtype)
     if adjoint is None:
         adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints)
     return diffrax.diffeqsolve(
@@ -405,7 +492,9 @@ def simulate(scenario: Scenario, config: SolverConfig = SolverConfig()) -> Traje
 
     jit-compiled where it is defined: the scenario's numeric leaves (plant parameters, gains,
     initial state, horizon, reference and obstacle data) never cause a retrace; ``config`` and
-    the scenario's structure (its classes and static fields) are static.  Never raises: a failed
-    solve is a status code (``STATUS``) next to the trajectory.
+    the scenario's structure (its classes and static fields) are static.  Never raises once
+    compiled: a failed solve is a status code (``STATUS``) next to the trajectory; a dtype other
+    than float32/float64, or tolerances below what the scenario's dtype resolves, are refused
+    when it is traced (:meth:`SolverConfig.tolerances`), before any compute.
     """
     return trajectory(scenario, config, solve(scenario, config))

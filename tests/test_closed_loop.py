@@ -421,7 +421,7 @@ def test_float32_run_matches_float64(base):
     sc64, _, a64 = base
     sc32 = jax.tree.map(lambda x: x.astype(jnp.float32) if eqx.is_inexact_array(x) else x, sc64)
     sc32 = eqx.tree_at(lambda s: s.t1, sc32, jnp.asarray(2.0, jnp.float32))
-    tr = simulate(sc32, SolverConfig(rtol=1e-5, atol=1e-7, n_save=201))  # same 0.01 s grid as the base run
+    tr = simulate(sc32, SolverConfig(n_save=201))  # float32's default tolerances; same 0.01 s grid as the base run
     assert int(tr.status) == 0
     for k in ("t", "q", "qd", "e", "x", "p", "s"):
         assert getattr(tr, k).dtype == jnp.float32, k

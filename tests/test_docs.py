@@ -223,7 +223,7 @@ def _literal(cell: str):
 
 
 @pytest.mark.parametrize("tag, dataclass_path, skip", [
-    ("solver", "hyriso_jax.simulation.SolverConfig", {"solver"}),
+    ("solver", "hyriso_jax.simulation.SolverConfig", {"solver", "rtol", "atol"}),  # (tolerances: per dtype, below)
     ("optimizer", "hyriso_jax.tune.OptimizerConfig", set()),
 ])
 def test_documented_defaults_equal_the_dataclass_defaults(tag, dataclass_path, skip):
@@ -237,7 +237,19 @@ def test_documented_defaults_equal_the_dataclass_defaults(tag, dataclass_path, s
             continue
         assert default == defaults[key], f"[{tag}] {key}: documented {default!r}, code {defaults[key]!r}"
         checked += 1
-    assert checked >= 5
+    assert checked >= 4
+
+
+def test_documented_tolerance_defaults_per_dtype():
+    """``rtol``/``atol`` default to None in the dataclass, resolved per dtype: the table gives
+    both dtypes' values (`X` in float64, `Y` in float32)."""
+    from hyriso_jax.simulation import DEFAULT_TOLERANCES, SolverConfig
+
+    rows = {row[0]: row[2] for row in TABLES[("keys", "solver")]}
+    for i, key in enumerate(("rtol", "atol")):
+        assert getattr(SolverConfig(), key) is None
+        found = dict((d, float(v)) for v, d in re.findall(r"`([^`]+)` in (float\d\d)", rows[key]))
+        assert found == {d: t[i] for d, t in DEFAULT_TOLERANCES.items()}, (key, rows[key])
 
 
 def test_documented_objective_defaults(cfg):
