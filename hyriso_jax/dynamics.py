@@ -8,6 +8,15 @@ Jacobians J_b (static combinations of the per-link ones of :func:`~hyriso_jax.ki
   rotations about linear angles add none,
 * ``G = −Σ m_b J_bᵀ g``.
 
+A soft link with arc mass (``mass_model = "arc"``, :mod:`hyriso_jax.arc`) is a point body at the
+arc's centroid plus the exact kinetic energy of the motion relative to it,
+``½ m ωᵀ Q(θ) ω`` with ``ω = (φ̇, θ̇) = R q̇`` (R the link's static rows ``Bφ_i, Bθ_i``) and the
+positive definite 2×2 ``Q(θ)`` (times L²).  It adds
+
+* ``m Rᵀ Q(θ) R`` to M,
+* its Christoffel symbols ``½ m [P θ̇ + (P q̇) bᵀ − b (P q̇)ᵀ]`` to C, with ``P = Rᵀ Q'(θ) R`` and
+  ``b = Bθ_i`` (θ = b·q), and nothing to G (gravity acts on the centroid).
+
 The ``*_unrolled`` functions work on lists of scalars (``hyriso_jax._unrolled``; what the closed
 loop uses), the others return arrays.  The tests check these against the plain autodiff
 definitions (Hessian of T, Christoffel symbols of M) and against an independent symbolic derivation.
@@ -23,6 +32,7 @@ from jaxtyping import Array, Float
 from . import _unrolled as _u
 from .kinematics import (
     ChainKinematics,
+    arc_rates,
     body_angles,
     body_points,
     chain_kinematics,
@@ -87,11 +97,17 @@ def stiffness_matrix(robot: Robot) -> Float[Array, "n n"]:
 
 
 def kinetic_energy(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> Float[Array, ""]:
-    """T = Σ ½ m_b ‖ẋ_b‖² + Σ ½ I_b φ̇_b²."""
+    """T = Σ ½ m_b ‖ẋ_b‖² + Σ ½ I_b φ̇_b² (+ Σ ½ m_i ωᵢᵀ Q(θᵢ) ωᵢ for arc-mass links)."""
     m, inertia = _masses(robot)
     _, xd = jax.jvp(lambda q_: body_points(robot, q_), (q,), (qd,))
     _, wd = jax.jvp(lambda q_: body_angles(robot, q_), (q,), (qd,))
-    return 0.5 * jnp.sum(m * jnp.sum(xd**2, -1)) + 0.5 * jnp.sum(inertia * wd**2)
+    T = 0.5 * jnp.sum(m * jnp.sum(xd**2, -1)) + 0.5 * jnp.sum(inertia * wd**2)
+    s = robot.structure
+    if s.arc_links:
+        m_arc = robot.values[np.array([s.mass_idx[i] for i in s.arc_links], dtype=int)]
+        w, th, (pp, pt, tt) = arc_rates(robot, q, qd)
+        T = T + 0.5 * jnp.sum(m_arc * (pp * w**2 + 2.0 * pt * w * th + tt * th**2))
+    return T
 
 
 def gravity_energy(robot: Robot, q: Float[Array, " n"]) -> Float[Array, ""]:
@@ -124,17 +140,58 @@ def _point_bodies(robot: Robot, ck: ChainKinematics, *which: str) -> list:
             for (_, _, k), w in zip(s.point_bodies, s.body_weights)]
 
 
+def _arc_bodies(robot: Robot, ck: ChainKinematics) -> list:
+    """Per arc-mass link: ``(k, m, R, Q, dQ, w)``: its mass's parameter index and value, its
+    static rows ``R = (Bφ_i, Bθ_i)`` and ``(Q, dQ, w)`` of ``ck.arc``."""
+    s = robot.structure
+    Bphi, Bth, _ = s.chain_matrices
+    return [(s.mass_idx[i], robot.values[s.mass_idx[i]], (Bphi[i], Bth[i]), *data)
+            for i, data in zip(s.arc_links, ck.arc, strict=True)]
+
+
+def _sym2(Q, x, y):
+    """xᵀ Q y for the symmetric 2×2 ``Q = [Q_φφ, Q_φθ, Q_θθ]`` and 2-vectors x, y."""
+    return _u.add(_u.mul(Q[0], _u.mul(x[0], y[0])), _u.mul(Q[1], _u.add(_u.mul(x[0], y[1]), _u.mul(x[1], y[0]))),
+                  _u.mul(Q[2], _u.mul(x[1], y[1])))
+
+
+def _sym2_vec(Q, x):
+    """Q x for the symmetric 2×2 ``Q = [Q_φφ, Q_φθ, Q_θθ]`` and a 2-vector x."""
+    return [_u.add(_u.mul(Q[0], x[0]), _u.mul(Q[1], x[1])), _u.add(_u.mul(Q[1], x[0]), _u.mul(Q[2], x[1]))]
+
+
+def _arc_forces(R, Q, dQ, w, v, a) -> list:
+    """``[n]``: the generalized force per unit mass of an arc's motion relative to its centroid,
+    ``Rᵀ Q R a + ½ [Rᵀ Q'(R v) θ̇ + Rᵀ Q' ω (b·v) − b ωᵀ Q'(R v)]`` (M a + C v of its kinetic energy
+    ``½ ωᵀ Q ω``, ω = R q̇ = ``w``, b = R's θ row); ``v = None`` or ``a = None`` drop those terms."""
+    n = len(R[0])
+    f = [_u.ZERO, _u.ZERO]  # in the link's (φ, θ) coordinates, then mapped by Rᵀ
+    if a is not None:
+        f = _sym2_vec(Q, [_u.lin(R[0], a), _u.lin(R[1], a)])
+    out = [_u.ZERO] * n
+    if v is not None:
+        nu = [_u.lin(R[0], v), _u.lin(R[1], v)]
+        dq_nu, dq_w = _sym2_vec(dQ, nu), _sym2_vec(dQ, w)
+        f = [_u.add(f[c], _u.mul(0.5, _u.add(_u.mul(dq_nu[c], w[1]), _u.mul(dq_w[c], nu[1])))) for c in range(2)]
+        out = [_u.mul(-0.5 * float(R[1][j]), _sym2(dQ, w, nu)) for j in range(n)]
+    return [_u.add(out[j], _u.mul(float(R[0][j]), f[0]), _u.mul(float(R[1][j]), f[1])) for j in range(n)]
+
+
 def mass_matrix_unrolled(robot: Robot, ck: ChainKinematics) -> list:
-    """``[n][n]`` scalars: M = Σ m_b J_bᵀ J_b + Σ I_b j_bᵀ j_b (symmetric; entries shared)."""
+    """``[n][n]`` scalars: M = Σ m_b J_bᵀ J_b + Σ I_b j_bᵀ j_b (+ Σ m Rᵀ Q R for arc-mass links;
+    symmetric; entries shared)."""
     s = robot.structure
     n = s.n_vars
     Bphi = s.chain_matrices[0]
     bodies = [(m, J) for _, m, J in _point_bodies(robot, ck)]
+    arcs = [(m, R, Q) for _, m, R, Q, _, _ in _arc_bodies(robot, ck)]
     M = [[_u.ZERO] * n for _ in range(n)]
     for j in range(n):
         for k in range(j, n):
             terms = [_u.mul(m, _u.add(*(_u.mul(J[c][j], J[c][k]) for c in range(2)))) for m, J in bodies]
             terms += [_u.mul(float(Bphi[i, j] * Bphi[i, k]), robot.values[kk]) for i, kk in s.rotation_bodies]
+            terms += [_u.mul(m, _sym2(Q, (float(R[0][j]), float(R[1][j])), (float(R[0][k]), float(R[1][k]))))
+                      for m, R, Q in arcs]
             M[j][k] = M[k][j] = _u.add(*terms)
     return M
 
@@ -144,8 +201,9 @@ def parameter_forces_unrolled(robot: Robot, ck: ChainKinematics, q: list, v: lis
     per physical parameter: the generalized force of its body per unit of the parameter).
 
     Point mass b: ``J_bᵀ(J_b a + J̇_b v − g)``; inertia: ``j_bᵀ j_b a``; damping / stiffness: v / q
-    on the bending row.  ``ck`` holds the chain at (q, q̇) (q̇ enters C only through ``J̇``);
-    ``a = None`` or ``v = None`` drop those terms.
+    on the bending row; an arc-mass link's mass adds its motion relative to the centroid
+    (:func:`_arc_forces`).  ``ck`` holds the chain at (q, q̇) (q̇ enters C only through ``J̇``
+    and the arc-mass links' rates); ``a = None`` or ``v = None`` drop those terms.
     """
     s = robot.structure
     n, n_params = s.n_vars, len(s.param_names)
@@ -160,6 +218,10 @@ def parameter_forces_unrolled(robot: Robot, ck: ChainKinematics, q: list, v: lis
             ra = _u.lin(Bphi[i], a)
             for j in range(n):
                 W[j][k] = _u.add(W[j][k], _u.mul(float(Bphi[i, j]), ra))
+    for k, _, R, Q, dQ, w in _arc_bodies(robot, ck):
+        f = _arc_forces(R, Q, dQ, w, v, a)
+        for j in range(n):
+            W[j][k] = _u.add(W[j][k], f[j])
     for i in range(s.n_links):
         bv = s.bend_var[i]
         if s.damping_idx[i] >= 0 and v is not None:
@@ -190,7 +252,8 @@ def mass_matrix(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "n n"]:
 
 
 def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> Float[Array, "n n"]:
-    """``(n, n)``: C(q, q̇) = Σ m_b J_bᵀ J̇_b of eq. 1, the Christoffel form (Ṁ − 2C skew-symmetric)."""
+    """``(n, n)``: C(q, q̇) = Σ m_b J_bᵀ J̇_b of eq. 1 (+ the arc-mass links' terms of the module
+    docstring), the Christoffel form (Ṁ − 2C skew-symmetric)."""
     s = robot.structure
     ck = chain_kinematics(robot, q, qd)
     n = s.n_vars
@@ -199,6 +262,12 @@ def coriolis_matrix(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"])
         for j in range(n):
             for i in range(n):
                 C[j][i] = _u.add(C[j][i], _u.mul(m, _u.add(_u.mul(J[0][j], Jd[0][i]), _u.mul(J[1][j], Jd[1][i]))))
+    for _, m, R, _, dQ, w in _arc_bodies(robot, ck):
+        for i in range(n):  # column i: the force per unit mass for v = e_i
+            e = [1.0 if k == i else _u.ZERO for k in range(n)]
+            col = _arc_forces(R, None, dQ, w, e, None)
+            for j in range(n):
+                C[j][i] = _u.add(C[j][i], _u.mul(m, col[j]))
     return _u.stack(C, q[0])
 
 

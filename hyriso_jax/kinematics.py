@@ -5,6 +5,10 @@ toward +x).  A soft link of length L bending by θ has chord length ``L·S(θ)``
 ``S(θ) = sin(θ/2)/(θ/2)`` along ``φ + θ/2``; its point at arc fraction σ is the tip formula with
 ``L → σL``, ``θ → σθ``.  Everything is smooth at θ = 0 (``S`` switches to its Taylor series
 there), so first and second derivatives stay finite and continuous.
+
+A soft link with arc mass (``mass_model = "arc"``) has its mass at the arc's centroid, the point
+``L [½ S(θ) d(φ + θ/2) + H(θ) n(φ + θ/2)]`` from its base (:mod:`hyriso_jax.arc`), plus the
+kinetic energy of its motion relative to the centroid.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _unrolled as _u
+from . import arc as _arc
 from .robot import Robot
 
 _SERIES_BELOW = 0.1  # |x| below which S(x) uses its Taylor series (truncation error < 1e-20)
@@ -102,6 +107,14 @@ def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sig
     return f.base[idx] + ell[:, None] * _direction(f.phi[idx] + 0.5 * soft * st)
 
 
+def _arc_offset(L, phi, theta):
+    """The centroid of an arc-mass soft link relative to its base, ``[2]`` per component
+    (:mod:`hyriso_jax.arc`); broadcasts over its arguments."""
+    half, h = 0.5 * L * chord_factor(theta), L * _arc.centroid_offset_factor(theta)
+    sn, cs = _u.sincos(phi + 0.5 * theta)
+    return half * sn + h * cs, half * cs - h * sn
+
+
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
     """``(2,)``: the task-space tip position X = h(q)."""
     return link_frames(robot, q).tip
@@ -116,12 +129,31 @@ def tip_jacobian(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "2 n"]:
 def body_points(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "nb 2"]:
     """Positions of the point masses, in the order of ``structure.point_bodies``.
 
-    Rigid links: centroid; soft links: centre of the chord (augmented formulation);
-    motors: the base point of their link; end effector: the tip.  All are fixed combinations
-    of the links' chord vectors (``structure.body_weights``).
+    Rigid links: centroid; soft links: centre of the chord (augmented formulation), or the arc's
+    centroid (arc mass); motors: the base point of their link; end effector: the tip.  All are
+    fixed combinations of the links' chord vectors and the arc-mass links' centroid offsets
+    (``structure.body_weights``).
     """
-    W = jnp.asarray(robot.structure.body_weights, q.dtype)
-    return jnp.sum(W[:, :, None] * link_frames(robot, q).segments[None], axis=1)
+    s = robot.structure
+    W = jnp.asarray(s.body_weights, q.dtype)
+    f = link_frames(robot, q)
+    cols = f.segments
+    if s.arc_links:
+        idx = np.asarray(s.arc_links, dtype=int)
+        cols = jnp.concatenate([cols, jnp.stack(_arc_offset(robot.lengths[idx], f.phi[idx], f.bend[idx]), -1)])
+    return jnp.sum(W[:, :, None] * cols[None], axis=1)
+
+
+def arc_rates(robot: Robot, q: Float[Array, " n"], qd: Float[Array, " n"]):
+    """``(φ̇, θ̇, Q)`` of the arc-mass links (``structure.arc_links``): their base orientation and
+    bending rates ``(k,)`` and ``Q = (Q_φφ, Q_φθ, Q_θθ)`` of :func:`hyriso_jax.arc.inertia_factors`
+    times L², each ``(k,)``: the relative kinetic energy is ``½ Σ m (Q_φφ φ̇² + 2 Q_φθ φ̇θ̇ + Q_θθ θ̇²)``."""
+    s = robot.structure
+    idx = np.asarray(s.arc_links, dtype=int)
+    Bphi, Bth, _ = s.chain_matrices
+    L2 = robot.lengths[idx] ** 2
+    Q = tuple(L2 * x for x in _arc.inertia_factors(_matvec(Bth[idx], q)))
+    return _matvec(Bphi[idx], qd), _matvec(Bth[idx], qd), Q
 
 
 def body_angles(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " nr"]:
@@ -147,12 +179,19 @@ class ChainKinematics(NamedTuple):
     few scalar operations per link.
 
     ``seg[i][c]``, ``J[i][c][j]`` = ∂seg_i,c/∂q_j and ``Jdot[i][c][j]`` (its time derivative along
-    q̇; all ``ZERO`` when q̇ was not given); structural zeros are ``ZERO``.
+    q̇; all ``ZERO`` when q̇ was not given); structural zeros are ``ZERO``.  The first ``n_links``
+    columns are the chord vectors; then come the centroid offsets of the arc-mass links
+    (``structure.arc_links``), the columns the arc bodies of ``structure.body_weights`` use.
+
+    ``arc`` holds per arc-mass link ``(Q, dQ, w)``: ``Q = [Q_φφ, Q_φθ, Q_θθ]`` of
+    :func:`hyriso_jax.arc.inertia_factors` times L², ``dQ`` their derivatives in θ, and
+    ``w = [φ̇, θ̇]`` (``ZERO`` when q̇ was not given); empty without arc-mass links.
     """
 
     seg: list
     J: list
     Jdot: list
+    arc: tuple = ()
 
 
 def _segment_fn(L, soft: bool):
@@ -166,6 +205,43 @@ def _segment_fn(L, soft: bool):
             sn, cs = _u.sincos(phi)
             return L * sn, L * cs
     return g
+
+
+def _centroid_fn(L):
+    def g(phi, th):
+        return _arc_offset(L, phi, th)
+    return g
+
+
+def _column(g, rows, q, qd, like):
+    """``(value, J, Jdot)`` of a column ``g(B·q)`` of the chain (a link's chord vector, or an arc
+    centroid offset) for the static rows ``B = rows`` (∂(φ[, θ])/∂q): nested jvps of g alone."""
+    n = len(q)
+    one, zero = jnp.ones((), like.dtype), jnp.zeros((), like.dtype)
+    prim = tuple(_scalar(_u.lin(r, q), like) for r in rows)
+    if qd is None:
+        inner = g
+    else:
+        rates = tuple(_scalar(_u.lin(r, qd), like) for r in rows)
+        inner = lambda *x, g=g, rates=rates: jax.jvp(g, x, rates)  # noqa: E731  (g, ġ)
+    parts = []  # per argument of g: (∂g, d/dt ∂g)
+    for k in range(len(prim)):
+        val, d = jax.jvp(inner, prim, tuple(one if m == k else zero for m in range(len(prim))))
+        parts.append(d if qd is not None else (d, (_u.ZERO, _u.ZERO)))
+    J = [[_u.add(*(_u.mul(float(r[j]), dg[c]) for r, (dg, _) in zip(rows, parts))) for j in range(n)]
+         for c in range(2)]
+    Jd = [[_u.add(*(_u.mul(float(r[j]), ddg[c]) for r, (_, ddg) in zip(rows, parts))) for j in range(n)]
+          for c in range(2)]
+    return list(val[0] if qd is not None else val), J, Jd
+
+
+def _arc_inertia(L, Bth_i, q, qd, like, Bphi_i):
+    """``(Q, dQ, w)`` of one arc-mass link (see :class:`ChainKinematics`)."""
+    th = _scalar(_u.lin(Bth_i, q), like)
+    Q, dQ = jax.jvp(_arc.inertia_factors, (th,), (jnp.ones((), like.dtype),))
+    L2 = L * L
+    w = [_u.ZERO, _u.ZERO] if qd is None else [_u.lin(Bphi_i, qd), _u.lin(Bth_i, qd)]
+    return [L2 * x for x in Q], [L2 * x for x in dQ], w
 
 
 def _scalar(x, like):
@@ -184,45 +260,35 @@ def chain_kinematics(robot: Robot, q, qd=None) -> ChainKinematics:
     q = _as_list(q)
     qd = None if qd is None else _as_list(qd)
     like = q[0]
-    one, zero = jnp.ones((), like.dtype), jnp.zeros((), like.dtype)
-    n = s.n_vars
     seg, J, Jd = [], [], []
-    for i in range(s.n_links):
-        g = _segment_fn(robot.lengths[i], bool(soft[i]))
-        rows = (Bphi[i], Bth[i]) if soft[i] else (Bphi[i],)  # ∂(φ, θ)/∂q
-        prim = tuple(_scalar(_u.lin(r, q), like) for r in rows)
-        if qd is None:
-            inner = g
-        else:
-            rates = tuple(_scalar(_u.lin(r, qd), like) for r in rows)
-            inner = lambda *x, g=g, rates=rates: jax.jvp(g, x, rates)  # noqa: E731  (g, ġ)
-        parts = []  # per argument of g: (∂g, d/dt ∂g)
-        for k in range(len(prim)):
-            val, d = jax.jvp(inner, prim, tuple(one if m == k else zero for m in range(len(prim))))
-            parts.append(d if qd is not None else (d, (_u.ZERO, _u.ZERO)))
-        seg.append(list(val[0] if qd is not None else val))
-        J.append([[_u.add(*(_u.mul(float(r[j]), dg[c]) for r, (dg, _) in zip(rows, parts))) for j in range(n)]
-                  for c in range(2)])
-        Jd.append([[_u.add(*(_u.mul(float(r[j]), ddg[c]) for r, (_, ddg) in zip(rows, parts))) for j in range(n)]
-                   for c in range(2)])
-    return ChainKinematics(seg, J, Jd)
+    columns = [(_segment_fn(robot.lengths[i], bool(soft[i])), (Bphi[i], Bth[i]) if soft[i] else (Bphi[i],))
+               for i in range(s.n_links)]  # ∂(φ, θ)/∂q
+    columns += [(_centroid_fn(robot.lengths[i]), (Bphi[i], Bth[i])) for i in s.arc_links]
+    for g, rows in columns:
+        val, Ji, Jdi = _column(g, rows, q, qd, like)
+        seg.append(val)
+        J.append(Ji)
+        Jd.append(Jdi)
+    arc = tuple(_arc_inertia(robot.lengths[i], Bth[i], q, qd, like, Bphi[i]) for i in s.arc_links)
+    return ChainKinematics(seg, J, Jd, arc)
 
 
 def point_position(ck: ChainKinematics, weights) -> list:
-    """``[2]``: x = Σ_i w_i seg_i for static link weights (a ``body_weights`` row; ones: the tip)."""
-    return [_u.lin(weights, [sg[c] for sg in ck.seg]) for c in range(2)]
+    """``[2]``: x = Σ_i w_i seg_i for static column weights (a ``body_weights`` row; ones over the
+    links: the tip; the columns after ``len(weights)`` are not used)."""
+    return [_u.lin(weights, [sg[c] for sg in ck.seg[:len(weights)]]) for c in range(2)]
 
 
 def point_jacobian(ck: ChainKinematics, weights, which: str = "J") -> list:
     """``[2][n]``: ∂x/∂q of x = Σ_i w_i seg_i (``which="Jdot"``: its time derivative along q̇)."""
-    per_link = ck.J if which == "J" else ck.Jdot
+    per_link = (ck.J if which == "J" else ck.Jdot)[:len(weights)]
     n = len(per_link[0][0])
     return [[_u.lin(weights, [pl[c][j] for pl in per_link]) for j in range(n)] for c in range(2)]
 
 
 def link_accelerations(ck: ChainKinematics, v=None, a=None) -> list:
-    """Per link ``[2]``: ∂seg_i/∂q · a + (d/dt ∂seg_i/∂q) · v, i.e. ∂seg_i[a] + ∂²seg_i[q̇, v]
-    (``v = q̇, a = q̈``: the links' accelerations)."""
+    """Per column ``[2]``: ∂seg_i/∂q · a + (d/dt ∂seg_i/∂q) · v, i.e. ∂seg_i[a] + ∂²seg_i[q̇, v]
+    (``v = q̇, a = q̈``: the links' accelerations, then the arc centroid offsets')."""
     out = []
     for Ji, Jdi in zip(ck.J, ck.Jdot):
         out.append([_u.add(_u.ZERO if a is None else _u.dot(Ji[c], a), _u.ZERO if v is None else _u.dot(Jdi[c], v))

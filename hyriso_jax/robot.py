@@ -33,6 +33,7 @@ from . import builtin_robots as _designs
 
 LINK_KINDS = ("rigid", "soft")
 JOINT_TYPES = ("revolute", "fixed")
+MASS_MODELS = ("chord_point", "arc")  # how a soft link's mass is distributed (LinkSpec.mass_model)
 
 Number = float | int
 ParamValue = Number | str  # a number, or the name of a shared parameter
@@ -49,6 +50,9 @@ class LinkSpec:
     ``joint_group`` is the actuator group of the base joint (revolute joints only);
     ``bending_group`` the group of the bending variable (soft links only).
     ``motor_mass`` is the motor at this link's base joint (revolute only; ignored on link 1).
+    ``mass_model`` (soft links only, one of ``MASS_MODELS``): ``"chord_point"`` (the default,
+    the paper's: the mass is a point at the chord centre) or ``"arc"`` (uniform line density along
+    the arc, with its exact kinetic energy; :mod:`hyriso_jax.arc`).
     """
 
     kind: str
@@ -61,13 +65,16 @@ class LinkSpec:
     motor_mass: ParamValue | None = None
     joint_group: str | None = None
     bending_group: str | None = None
+    mass_model: str | None = None
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, repr=False)
 class RobotStructure:
     """The static (hashable) part of a robot: what decides shapes and traced code.
 
-    Index tuples hold ``-1`` where an entry does not exist.
+    Index tuples hold ``-1`` where an entry does not exist.  ``arc_mass`` marks the soft links
+    whose mass is spread uniformly along the arc (``mass_model = "arc"``; empty or all False:
+    every soft link's mass is a point at its chord centre).
     """
 
     name: str
@@ -84,6 +91,13 @@ class RobotStructure:
     damping_idx: tuple[int, ...]  # per link (-1 for rigid links)
     stiffness_idx: tuple[int, ...]  # per link (-1 for rigid links)
     ee_idx: int  # -1: no end-effector mass
+    arc_mass: tuple[bool, ...] = ()  # per link: soft link with its mass along the arc
+
+    def __repr__(self) -> str:
+        # the dataclass repr, with ``arc_mass`` only when some link has arc mass: the repr of a
+        # robot without one is what it was before the field existed (sweep fingerprints hash it)
+        fields = [f.name for f in dataclasses.fields(self) if f.name != "arc_mass" or any(self.arc_mass)]
+        return f"{type(self).__qualname__}(" + ", ".join(f"{k}={getattr(self, k)!r}" for k in fields) + ")"
 
     # ---- derived static data -------------------------------------------------------------
     @property
@@ -100,17 +114,25 @@ class RobotStructure:
         return len(self.group_names)
 
     @functools.cached_property
+    def arc_links(self) -> tuple[int, ...]:
+        """The soft links with arc mass, in chain order (their centroid offsets are the columns
+        ``n_links + k`` of :attr:`body_weights`, k the position in this tuple)."""
+        return tuple(i for i, arc in enumerate(self.arc_mass) if arc)
+
+    @functools.cached_property
     def point_bodies(self) -> tuple[tuple[str, int, int], ...]:
-        """Point masses as ``(kind, link, param index)``, kind in {"motor", "link", "ee"}.
+        """Point masses as ``(kind, link, param index)``, kind in {"motor", "link", "arc", "ee"}.
 
         "motor": the base point of ``link``; "link": the rigid centroid or soft chord centre;
-        "ee": the tip of the last link.
+        "arc": the centroid of a soft link with arc mass (which also has the relative kinetic
+        energy of :mod:`hyriso_jax.arc`); "ee": the tip of the last link.
         """
         out = []
+        arc = set(self.arc_links)
         for i in range(self.n_links):
             if self.motor_idx[i] >= 0:
                 out.append(("motor", i, self.motor_idx[i]))
-            out.append(("link", i, self.mass_idx[i]))
+            out.append(("arc" if i in arc else "link", i, self.mass_idx[i]))
         if self.ee_idx >= 0:
             out.append(("ee", self.n_links - 1, self.ee_idx))
         return tuple(out)
@@ -137,7 +159,7 @@ class RobotStructure:
         own = tuple(v for v in (self.joint_var[link], self.bend_var[link]) if v >= 0)
         if kind == "rotation":  # absolute orientation of a rigid link
             return before + own
-        return before + own  # "link" and "ee": centroid/chord centre/tip
+        return before + own  # "link", "arc" and "ee": centroid/chord centre/tip
 
     @functools.cached_property
     def theta_layout(self) -> tuple[tuple[int, int], ...]:
@@ -196,12 +218,15 @@ class RobotStructure:
 
     @functools.cached_property
     def body_weights(self) -> np.ndarray:
-        """``W`` with ``body_points = W @ segments`` (chord vectors of the links)."""
-        W = np.zeros((len(self.point_bodies), self.n_links))
+        """``W`` with ``body_points = W @ columns``: the chord vectors of the links, then the
+        centroid offsets (from the link's base) of the arc-mass links (:attr:`arc_links`)."""
+        W = np.zeros((len(self.point_bodies), self.n_links + len(self.arc_links)))
         for b, (kind, i, _) in enumerate(self.point_bodies):
             W[b, :i] = 1.0  # base point of link i
             if kind == "link":
                 W[b, i] = 0.5  # rigid centroid, or soft chord centre
+            elif kind == "arc":
+                W[b, self.n_links + self.arc_links.index(i)] = 1.0
             elif kind == "ee":
                 W[b, i] = 1.0
         return W
@@ -361,6 +386,7 @@ class _Chain:
     motor_idx: list = dataclasses.field(default_factory=list)
     mass_idx: list = dataclasses.field(default_factory=list)
     inertia_idx: list = dataclasses.field(default_factory=list)
+    arc_mass: list = dataclasses.field(default_factory=list)
 
 
 def _check_groups(groups: Mapping[str, float]) -> tuple[tuple[str, ...], list[float]]:
@@ -422,11 +448,20 @@ def _check_kind_fields(f: str, ln: LinkSpec) -> None:
     """Fields that the link's kind does not have must be absent."""
     if ln.kind == "soft":
         if ln.inertia is not None:
-            raise RobotError(f"{f}.inertia: soft links have no rotational inertia (augmented formulation); remove it")
+            raise RobotError(f"{f}.inertia: a soft link's inertia follows from its mass and mass_model; remove it")
     else:
-        for fld in ("stiffness", "damping"):
+        for fld in ("stiffness", "damping", "mass_model"):
             if getattr(ln, fld) is not None:
                 raise RobotError(f"{f}.{fld}: only soft links have {fld}; remove it")
+
+
+def _arc_mass(f: str, ln: LinkSpec) -> bool:
+    """Whether a soft link's mass lies along its arc (``mass_model``, default "chord_point")."""
+    if ln.kind != "soft" or ln.mass_model is None:
+        return False
+    if not isinstance(ln.mass_model, str) or ln.mass_model not in MASS_MODELS:
+        raise RobotError(f"{f}.mass_model: unknown mass model {ln.mass_model!r}; allowed: {list(MASS_MODELS)}")
+    return ln.mass_model == "arc"
 
 
 def _add_motor(f: str, i: int, ln: LinkSpec, table: _ParameterTable) -> int:
@@ -464,6 +499,7 @@ def _walk_links(links: Sequence[LinkSpec], group_names: tuple[str, ...], table: 
         chain.lengths.append(_check_number(f"{f}.length", ln.length, positive=True))
         _add_variables(f, ln, group_names, chain)
         _check_kind_fields(f, ln)
+        chain.arc_mass.append(_arc_mass(f, ln))
         chain.motor_idx.append(_add_motor(f, i, ln, table))
         chain.mass_idx.append(table.add(f"{f}.mass", f"m{i + 1}", ln.mass, positive=True))
         chain.inertia_idx.append(_add_inertia(f, i, ln, table))
@@ -550,6 +586,7 @@ def make_robot(
         damping_idx=tuple(damping_idx),
         stiffness_idx=tuple(stiffness_idx),
         ee_idx=ee_idx,
+        arc_mass=tuple(chain.arc_mass) if any(chain.arc_mass) else (),
     )
     arr = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731  (float64 only under x64)
     return Robot(structure, arr(chain.lengths), arr(table.values), arr(gains), arr(grav))
