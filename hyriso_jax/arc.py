@@ -38,16 +38,15 @@ from jaxtyping import Array, Float
 
 from . import _unrolled as _u
 
-# |θ| below which the Taylor series are used; there, with _N_TERMS terms, the truncation is below
-# 1e-19 of each function's value (and of its first two derivatives); above it the closed forms
+# |θ| below which the Taylor series are used; there, with the terms below, the truncation is below
+# 1e-16 of each function's value (and of its first two derivatives); above it the closed forms
 # lose at most ~1e-14 to cancellation (tests/test_arc_mass.py checks both against mpmath)
 _SERIES_BELOW = 3.0
-_N_TERMS = 16
 
-# coefficients of x = θ² (k = 0, 1, …)
-_H_COEF = tuple((-1) ** (k + 1) * (k + 1) / (2 ** (2 * k + 1) * math.factorial(2 * k + 3)) for k in range(_N_TERMS))
-_QPP_COEF = tuple(2 * (-1) ** k / math.factorial(2 * k + 4) for k in range(_N_TERMS))
-_QTT_COEF = tuple(8 * (-1) ** k * (k + 2) / math.factorial(2 * k + 6) for k in range(_N_TERMS))
+# coefficients of x = θ² (k = 0, 1, …), as many as that needs
+_H_COEF = tuple((-1) ** (k + 1) * (k + 1) / (2 ** (2 * k + 1) * math.factorial(2 * k + 3)) for k in range(11))
+_QPP_COEF = tuple(2 * (-1) ** k / math.factorial(2 * k + 4) for k in range(13))
+_QTT_COEF = tuple(8 * (-1) ** k * (k + 2) / math.factorial(2 * k + 6) for k in range(13))
 
 
 def _horner(coef, x):

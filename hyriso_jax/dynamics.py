@@ -184,14 +184,13 @@ def mass_matrix_unrolled(robot: Robot, ck: ChainKinematics) -> list:
     n = s.n_vars
     Bphi = s.chain_matrices[0]
     bodies = [(m, J) for _, m, J in _point_bodies(robot, ck)]
-    arcs = [(m, R, Q) for _, m, R, Q, _, _ in _arc_bodies(robot, ck)]
+    arcs = [(R, [_u.mul(m, x) for x in Q]) for _, m, R, Q, _, _ in _arc_bodies(robot, ck)]  # (R, m Q)
     M = [[_u.ZERO] * n for _ in range(n)]
     for j in range(n):
         for k in range(j, n):
             terms = [_u.mul(m, _u.add(*(_u.mul(J[c][j], J[c][k]) for c in range(2)))) for m, J in bodies]
             terms += [_u.mul(float(Bphi[i, j] * Bphi[i, k]), robot.values[kk]) for i, kk in s.rotation_bodies]
-            terms += [_u.mul(m, _sym2(Q, (float(R[0][j]), float(R[1][j])), (float(R[0][k]), float(R[1][k]))))
-                      for m, R, Q in arcs]
+            terms += [_sym2(mQ, (float(R[0][j]), float(R[1][j])), (float(R[0][k]), float(R[1][k]))) for R, mQ in arcs]
             M[j][k] = M[k][j] = _u.add(*terms)
     return M
 

@@ -7,7 +7,7 @@ toward +x).  A soft link of length L bending by θ has chord length ``L·S(θ)``
 there), so first and second derivatives stay finite and continuous.
 
 A soft link with arc mass (``mass_model = "arc"``) has its mass at the arc's centroid, the point
-``L [½ S(θ) d(φ + θ/2) + H(θ) n(φ + θ/2)]`` from its base (:mod:`hyriso_jax.arc`), plus the
+``L H(θ) n(φ + θ/2)`` from its chord centre (n ⊥ the chord; :mod:`hyriso_jax.arc`), plus the
 kinetic energy of its motion relative to the centroid.
 """
 
@@ -107,12 +107,12 @@ def link_points(robot: Robot, q: Float[Array, " n"], links: tuple[int, ...], sig
     return f.base[idx] + ell[:, None] * _direction(f.phi[idx] + 0.5 * soft * st)
 
 
-def _arc_offset(L, phi, theta):
-    """The centroid of an arc-mass soft link relative to its base, ``[2]`` per component
-    (:mod:`hyriso_jax.arc`); broadcasts over its arguments."""
-    half, h = 0.5 * L * chord_factor(theta), L * _arc.centroid_offset_factor(theta)
+def _arc_bulge(L, phi, theta):
+    """The centroid of an arc-mass soft link relative to its chord centre, ``L H(θ) n(φ + θ/2)``
+    with ``n(ψ) = [cos ψ, −sin ψ]`` (:mod:`hyriso_jax.arc`), per component; broadcasts."""
+    h = L * _arc.centroid_offset_factor(theta)
     sn, cs = _u.sincos(phi + 0.5 * theta)
-    return half * sn + h * cs, half * cs - h * sn
+    return h * cs, -h * sn
 
 
 def tip_position(robot: Robot, q: Float[Array, " n"]) -> Float[Array, " 2"]:
@@ -131,8 +131,8 @@ def body_points(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "nb 2"]:
 
     Rigid links: centroid; soft links: centre of the chord (augmented formulation), or the arc's
     centroid (arc mass); motors: the base point of their link; end effector: the tip.  All are
-    fixed combinations of the links' chord vectors and the arc-mass links' centroid offsets
-    (``structure.body_weights``).
+    fixed combinations of the links' chord vectors and the arc-mass links' centroid offsets from
+    their chord centres (``structure.body_weights``).
     """
     s = robot.structure
     W = jnp.asarray(s.body_weights, q.dtype)
@@ -140,7 +140,7 @@ def body_points(robot: Robot, q: Float[Array, " n"]) -> Float[Array, "nb 2"]:
     cols = f.segments
     if s.arc_links:
         idx = np.asarray(s.arc_links, dtype=int)
-        cols = jnp.concatenate([cols, jnp.stack(_arc_offset(robot.lengths[idx], f.phi[idx], f.bend[idx]), -1)])
+        cols = jnp.concatenate([cols, jnp.stack(_arc_bulge(robot.lengths[idx], f.phi[idx], f.bend[idx]), -1)])
     return jnp.sum(W[:, :, None] * cols[None], axis=1)
 
 
@@ -180,12 +180,14 @@ class ChainKinematics(NamedTuple):
 
     ``seg[i][c]``, ``J[i][c][j]`` = ∂seg_i,c/∂q_j and ``Jdot[i][c][j]`` (its time derivative along
     q̇; all ``ZERO`` when q̇ was not given); structural zeros are ``ZERO``.  The first ``n_links``
-    columns are the chord vectors; then come the centroid offsets of the arc-mass links
-    (``structure.arc_links``), the columns the arc bodies of ``structure.body_weights`` use.
+    columns are the chord vectors; then come the arc-mass links' (``structure.arc_links``)
+    centroid offsets from their chord centres, which the arc bodies of ``structure.body_weights``
+    use.
 
     ``arc`` holds per arc-mass link ``(Q, dQ, w)``: ``Q = [Q_φφ, Q_φθ, Q_θθ]`` of
     :func:`hyriso_jax.arc.inertia_factors` times L², ``dQ`` their derivatives in θ, and
-    ``w = [φ̇, θ̇]`` (``ZERO`` when q̇ was not given); empty without arc-mass links.
+    ``w = [φ̇, θ̇]`` (``dQ`` and ``w`` are ``ZERO`` when q̇ was not given); empty without
+    arc-mass links.
     """
 
     seg: list
@@ -207,9 +209,9 @@ def _segment_fn(L, soft: bool):
     return g
 
 
-def _centroid_fn(L):
+def _bulge_fn(L):
     def g(phi, th):
-        return _arc_offset(L, phi, th)
+        return _arc_bulge(L, phi, th)
     return g
 
 
@@ -238,9 +240,11 @@ def _column(g, rows, q, qd, like):
 def _arc_inertia(L, Bth_i, q, qd, like, Bphi_i):
     """``(Q, dQ, w)`` of one arc-mass link (see :class:`ChainKinematics`)."""
     th = _scalar(_u.lin(Bth_i, q), like)
-    Q, dQ = jax.jvp(_arc.inertia_factors, (th,), (jnp.ones((), like.dtype),))
     L2 = L * L
-    w = [_u.ZERO, _u.ZERO] if qd is None else [_u.lin(Bphi_i, qd), _u.lin(Bth_i, qd)]
+    if qd is None:  # M needs Q only
+        return [L2 * x for x in _arc.inertia_factors(th)], [_u.ZERO] * 3, [_u.ZERO, _u.ZERO]
+    Q, dQ = jax.jvp(_arc.inertia_factors, (th,), (jnp.ones((), like.dtype),))
+    w = [_u.lin(Bphi_i, qd), _u.lin(Bth_i, qd)]
     return [L2 * x for x in Q], [L2 * x for x in dQ], w
 
 
@@ -263,7 +267,7 @@ def chain_kinematics(robot: Robot, q, qd=None) -> ChainKinematics:
     seg, J, Jd = [], [], []
     columns = [(_segment_fn(robot.lengths[i], bool(soft[i])), (Bphi[i], Bth[i]) if soft[i] else (Bphi[i],))
                for i in range(s.n_links)]  # ∂(φ, θ)/∂q
-    columns += [(_centroid_fn(robot.lengths[i]), (Bphi[i], Bth[i])) for i in s.arc_links]
+    columns += [(_bulge_fn(robot.lengths[i]), (Bphi[i], Bth[i])) for i in s.arc_links]
     for g, rows in columns:
         val, Ji, Jdi = _column(g, rows, q, qd, like)
         seg.append(val)

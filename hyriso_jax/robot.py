@@ -115,8 +115,8 @@ class RobotStructure:
 
     @functools.cached_property
     def arc_links(self) -> tuple[int, ...]:
-        """The soft links with arc mass, in chain order (their centroid offsets are the columns
-        ``n_links + k`` of :attr:`body_weights`, k the position in this tuple)."""
+        """The soft links with arc mass, in chain order (their centroids' offsets from the chord
+        centres are the columns ``n_links + k`` of :attr:`body_weights`, k the position here)."""
         return tuple(i for i, arc in enumerate(self.arc_mass) if arc)
 
     @functools.cached_property
@@ -219,13 +219,14 @@ class RobotStructure:
     @functools.cached_property
     def body_weights(self) -> np.ndarray:
         """``W`` with ``body_points = W @ columns``: the chord vectors of the links, then the
-        centroid offsets (from the link's base) of the arc-mass links (:attr:`arc_links`)."""
+        arc-mass links' (:attr:`arc_links`) centroid offsets from their chord centres."""
         W = np.zeros((len(self.point_bodies), self.n_links + len(self.arc_links)))
         for b, (kind, i, _) in enumerate(self.point_bodies):
             W[b, :i] = 1.0  # base point of link i
             if kind == "link":
                 W[b, i] = 0.5  # rigid centroid, or soft chord centre
-            elif kind == "arc":
+            elif kind == "arc":  # chord centre + the arc's bulge
+                W[b, i] = 0.5
                 W[b, self.n_links + self.arc_links.index(i)] = 1.0
             elif kind == "ee":
                 W[b, i] = 1.0
