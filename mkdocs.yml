@@ -85,6 +85,7 @@ nav:
   - Design decisions: design.md
   - API reference:
       - hyriso_jax.robot: api/robot.md
+      - hyriso_jax.arc: api/arc.md
       - hyriso_jax.kinematics: api/kinematics.md
       - hyriso_jax.dynamics: api/dynamics.md
       - hyriso_jax.parameters: api/parameters.md

@@ -203,6 +203,12 @@ def test_tunable_gains_and_their_shapes():
         assert tuple(re.findall(r"`(\w+)`", row[1])) == TUNABLE[row[0]], row[0]
 
 
+def test_mass_models():
+    from hyriso_jax.robot import MASS_MODELS
+
+    assert _names(("values", "links.mass_model")) == set(MASS_MODELS)
+
+
 def test_schedules():
     from hyriso_jax.tune import SCHEDULES
 

@@ -2,8 +2,8 @@
 
 Random serial chains of 1-4 rigid / soft links (first joint revolute, the others revolute or
 fixed; optional motor masses, end-effector mass, shared soft parameters, one to three actuator
-groups) with random lengths, masses, inertias, stiffness, damping, gains and gravity, at random
-states.  Checked properties:
+groups; soft links with chord-point or arc mass) with random lengths, masses, inertias,
+stiffness, damping, gains and gravity, at random states.  Checked properties:
 
 1. M(q) is symmetric positive definite (Cholesky succeeds, λ_min > 0);
 2. Ṁ − 2C is skew-symmetric, with Ṁ = jax.jvp of ``mass_matrix`` along q̇ (independent of C);
@@ -17,7 +17,9 @@ motion when a run of straight soft links starts at a revolute joint and ends at 
 next revolute joint (soft link with revolute base joint: joint rate a, bending rate −2a, then
 alternately +2a / −2a on following fixed soft links, and −(±a) on the closing revolute joint
 keeps every chord centre and everything beyond still; a soft link has no rotational inertia), so
-M is singular when every θ of such a run is 0 (see test_dynamics.py, RSRRSS).  For those runs
+M is singular when every θ of such a run is 0 (see test_dynamics.py, RSRRSS).  A run with an
+arc-mass link is no such run: an arc moves mass under every motion of its (φ, θ), and the
+arc-mass designs (``ARC_POOL``) are checked with every θ = 0.  For those runs
 ("singular runs", :func:`singular_runs`) the bending angles are drawn with |θ| ≥ 0.3, and
 :func:`test_known_null_motion_of_straight_singular_runs` asserts the null motion itself so that a
 model change is noticed.  Every other soft θ may be exactly 0.  The RK4 integration runs only on
@@ -63,6 +65,7 @@ class Shape:
     ee: bool  # an end-effector mass
     var_groups: tuple[int, ...]  # per configuration variable, its actuator group
     shared_soft: bool  # every soft link uses the shared "k" and "d"
+    arc: tuple[bool, ...] = ()  # per link: a soft link with mass_model = "arc" (empty: none)
 
     @property
     def n_groups(self) -> int:
@@ -77,12 +80,13 @@ def n_vars(kinds, joints) -> int:
     return sum(j == "revolute" for j in joints) + sum(k == "soft" for k in kinds)
 
 
-def singular_runs(kinds, joints) -> tuple[tuple[int, ...], ...]:
+def singular_runs(kinds, joints, arc=()) -> tuple[tuple[int, ...], ...]:
     """Runs of links (indices) on which M has a null motion when all their θ are 0: a soft link
     with a revolute joint followed by fixed-joint soft links, up to the tip or to the next
-    revolute joint (see the module docstring)."""
+    revolute joint, all with chord-point mass (see the module docstring)."""
     runs = []
     n = len(kinds)
+    arc = tuple(arc) or (False,) * n
     for i in range(n):
         if kinds[i] == "soft" and joints[i] == "revolute":
             run = [i]
@@ -90,7 +94,7 @@ def singular_runs(kinds, joints) -> tuple[tuple[int, ...], ...]:
             while j < n and kinds[j] == "soft" and joints[j] == "fixed":
                 run.append(j)
                 j += 1
-            if j == n or joints[j] == "revolute":
+            if (j == n or joints[j] == "revolute") and not any(arc[k] for k in run):
                 runs.append(tuple(run))
     return tuple(runs)
 
@@ -133,7 +137,16 @@ def _pool() -> tuple[Shape, ...]:
     return tuple(shapes)
 
 
-POOL = _pool()
+# soft links with arc mass, on the layouts that are singular runs with chord points (and a mixed
+# run: chord point, then arc)
+ARC_POOL = (
+    Shape(("soft",), ("revolute",), (False,), True, (0, 1), False, (True,)),
+    Shape(("rigid", "soft", "rigid"), ("revolute", "revolute", "revolute"), (False, True, True), True,
+          (0, 0, 1, 0), False, (False, True, False)),
+    Shape(("rigid", "soft", "soft"), ("revolute", "revolute", "fixed"), (False, False, False), True,
+          (0, 1, 2, 2), True, (False, False, True)),
+)
+POOL = _pool() + ARC_POOL
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,7 +159,7 @@ def _f(lo, hi):
 
 
 @st.composite
-def robots(draw, pool=POOL, shapes=None):
+def robots(draw, pool=POOL, shapes=None, gravity_on=False):
     shape = draw(st.sampled_from(pool)) if shapes is None else draw(shapes)
     names = [f"g{k}" for k in range(shape.n_groups)]
     groups = {g: draw(_f(0.05, 5.0)) for g in names}
@@ -169,8 +182,11 @@ def robots(draw, pool=POOL, shapes=None):
             var += 1
             kw["stiffness"] = "k" if shape.shared_soft else draw(_f(0.0, 2.0))
             kw["damping"] = "d" if shape.shared_soft else draw(_f(0.0, 1.0))
+            if shape.arc and shape.arc[i]:
+                kw["mass_model"] = "arc"
         links.append(hj.LinkSpec(**kw))
-    gravity = draw(st.one_of(st.just((0.0, 0.0)), st.tuples(_f(-10.0, 10.0), _f(-10.0, 10.0))))
+    some = st.tuples(_f(-10.0, 10.0), _f(-10.0, 10.0)).filter(lambda g: abs(g[0]) + abs(g[1]) > 1.0)
+    gravity = draw(some if gravity_on else st.one_of(st.just((0.0, 0.0)), some))
     ee = draw(_f(0.0, 1.0)) if shape.ee else None
     robot = hj.make_robot(links, groups, end_effector_mass=ee, shared=shared, gravity=gravity, name="random")
     assert robot.n_vars == len(shape.var_groups)
@@ -188,7 +204,7 @@ def configurations(robot: hj.Robot):
     """q: joint angles in [-π, π]; bending angles in [-2, 2] (exactly 0 sometimes), |θ| ≥ 0.3 on
     singular runs."""
     s = robot.structure
-    runs = {i for run in singular_runs(s.kinds, s.joints) for i in run}
+    runs = {i for run in singular_runs(s.kinds, s.joints, s.arc_mass) for i in run}
     parts = [None] * s.n_vars
     for i in range(s.n_links):
         if s.joint_var[i] >= 0:
@@ -203,9 +219,9 @@ def vectors(n, lo=-2.0, hi=2.0):
 
 
 @st.composite
-def cases(draw, shapes=None):
+def cases(draw, shapes=None, gravity_on=False):
     """(robot, q, q̇, v, a, p, F)."""
-    robot = draw(robots(shapes=shapes))
+    robot = draw(robots(shapes=shapes, gravity_on=gravity_on))
     n = robot.n_vars
     q = draw(configurations(robot))
     qd, v, a = (draw(vectors(n)) for _ in range(3))
@@ -310,6 +326,10 @@ def _scale(*xs):
 @SETTINGS
 @given(cases())
 def test_mass_matrix_symmetric_positive_definite(case):
+    check_mass_matrix(case)
+
+
+def check_mass_matrix(case):
     robot, q = case[0], case[1]
     M = evaluate(*case)["M"]
     np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-14 * _scale(M))
@@ -321,6 +341,10 @@ def test_mass_matrix_symmetric_positive_definite(case):
 @SETTINGS
 @given(cases())
 def test_mdot_minus_2c_skew_symmetric(case):
+    check_skew(case)
+
+
+def check_skew(case):
     out = evaluate(*case)
     N = out["Mdot"] - 2 * out["C"]
     qd = case[2]
@@ -335,6 +359,10 @@ def test_mdot_minus_2c_skew_symmetric(case):
 @SETTINGS
 @given(cases())
 def test_regressor_times_theta_is_scaled_dynamics(case):
+    check_regressor(case)
+
+
+def check_regressor(case):
     _, q, qd, v, a, _, _ = case
     out = evaluate(*case)
     M, C, D, K, G = (out[k] for k in "MCDKG")
@@ -351,6 +379,10 @@ def test_regressor_times_theta_is_scaled_dynamics(case):
 @given(cases())
 def test_energy_rate_is_power_of_inputs_minus_dissipation(case):
     """d/dt (T + U) along (q̇, q̈ = forward_dynamics(q, q̇, p, F)) = −q̇ᵀ D q̇ + q̇ᵀ (A p + Jᵀ F)."""
+    check_energy_rate(case)
+
+
+def check_energy_rate(case):
     _, q, qd, v, a, p, force = case
     out = evaluate(*case)
     dissipation = qd @ out["D"] @ qd
@@ -366,7 +398,7 @@ def test_energy_rate_is_power_of_inputs_minus_dissipation(case):
 # Designs without singular runs for the integration: on a singular-run design the motion is
 # drawn towards θ = 0 (stiffness, gravity) where M⁻¹ blows up, so a fixed-step RK4 integration
 # mostly meets the singularity (the pointwise energy-rate test above covers those designs).
-RK4_POOL = tuple(shape for shape in POOL if not singular_runs(shape.kinds, shape.joints)) + (
+RK4_POOL = tuple(shape for shape in POOL if not singular_runs(shape.kinds, shape.joints, shape.arc)) + (
     # a soft link behind a rigid one on a fixed joint, closed by a revolute joint with a motor
     Shape(("rigid", "soft", "rigid"), ("revolute", "fixed", "revolute"), (False, False, True), True,
           (0, 1, 0), False),
@@ -385,12 +417,16 @@ def test_energy_conserved_without_damping_and_inputs(case):
     RK4's truncation error: below 1e-10 max T, or falling at least 6× (4th order: 16×) from
     h = 0.5 ms to h = 0.25 ms and then below 1e-4 max T.  A model error (e.g. a wrong C or G)
     would leave a drift that does not vanish with h."""
+    check_rk4_energy(case)
+
+
+def check_rk4_energy(case):
     robot, q0, qd0 = undamped(case[0]), case[1], case[2]
     h = RK4_T / RK4_STEPS
     E, T, qs = rk4_energy(robot, q0, qd0, h)
     E2, _, _ = rk4_energy(robot, q0, qd0, 2 * h)
     half = RK4_STEPS // 2 + 1  # E2[:half] spans [0, RK4_T]
-    assert not singular_runs(robot.structure.kinds, robot.structure.joints)
+    assert not singular_runs(robot.structure.kinds, robot.structure.joints, robot.structure.arc_mass)
     assert np.all(np.isfinite(E)) and np.all(np.isfinite(E2[:half])), (E, E2)
     scale = np.max(T) + 1e-300
     drift, drift2 = np.max(np.abs(E - E[0])), np.max(np.abs(E2[:half] - E2[0]))
@@ -398,7 +434,7 @@ def test_energy_conserved_without_damping_and_inputs(case):
     assert drift <= 1e-10 * scale or (drift <= drift2 / 6 and drift <= 1e-4 * scale), info
 
 
-SINGULAR_POOL = tuple(shape for shape in POOL if singular_runs(shape.kinds, shape.joints))
+SINGULAR_POOL = tuple(shape for shape in POOL if singular_runs(shape.kinds, shape.joints, shape.arc))
 
 
 def null_motion(structure) -> np.ndarray:
@@ -407,7 +443,7 @@ def null_motion(structure) -> np.ndarray:
     and the closing revolute joint cancels the run's net rotation (sums over runs)."""
     s = structure
     out = np.zeros(s.n_vars)
-    for run in singular_runs(s.kinds, s.joints):
+    for run in singular_runs(s.kinds, s.joints, s.arc_mass):
         out[s.joint_var[run[0]]] += 1.0
         rate = 1.0  # the absolute orientation rate at the current point of the run
         for i in run:
@@ -426,7 +462,7 @@ def test_known_null_motion_of_straight_singular_runs(case):
     the predicted null motion (if the model changes so that it does not, revise the exclusion)."""
     robot, q = case[0], case[1].copy()
     s = robot.structure
-    runs = singular_runs(s.kinds, s.joints)
+    runs = singular_runs(s.kinds, s.joints, s.arc_mass)
     q[[s.bend_var[i] for run in runs for i in run]] = 0.0
     out = evaluate(robot, q, *case[2:])
     M, n = out["M"], null_motion(s)
@@ -434,3 +470,46 @@ def test_known_null_motion_of_straight_singular_runs(case):
     # one null direction per run (the runs' motions are independent)
     eig = np.linalg.eigvalsh(M)
     assert np.sum(eig <= 1e-12 * eig[-1]) == len(runs), eig
+
+
+# ---------------------------------------------------------------------------------------------
+# Arc mass: regular with straight soft links, energy balance with gravity
+# ---------------------------------------------------------------------------------------------
+
+
+@settings(SETTINGS, max_examples=15)
+@given(cases(shapes=st.sampled_from(ARC_POOL)))
+def test_arc_mass_properties(case):
+    """Properties 1-4 (pointwise) on the arc-mass designs alone (the pool-wide tests draw them
+    rarely): M SPD, Ṁ − 2C skew-symmetric, Y₂Θ₂ = scaled dynamics, the energy rate."""
+    assert case[0].structure.arc_links
+    check_mass_matrix(case)
+    check_skew(case)
+    check_regressor(case)
+    check_energy_rate(case)
+
+
+@settings(SETTINGS, max_examples=9)
+@given(cases(shapes=st.sampled_from(ARC_POOL)))
+def test_arc_mass_matrix_positive_definite_with_straight_soft_links(case):
+    """Every θ = 0 on the arc-mass designs (whose chord-point versions have singular runs there):
+    M is positive definite."""
+    robot, q = case[0], case[1].copy()
+    s = robot.structure
+    assert s.arc_links and not singular_runs(s.kinds, s.joints, s.arc_mass)
+    q[list(s.soft_vars)] = 0.0
+    M = evaluate(robot, q, *case[2:])["M"]
+    np.linalg.cholesky(M)
+    eig = np.linalg.eigvalsh(M)
+    assert eig[0] > 1e-10 * eig[-1], (eig, hj.describe(robot))
+    assert singular_runs(s.kinds, s.joints)  # with chord-point mass, M would be singular here
+
+
+@settings(SETTINGS, max_examples=9)
+@given(cases(shapes=st.sampled_from(ARC_POOL), gravity_on=True))
+def test_arc_mass_energy_balance_with_gravity(case):
+    """Gravity on, arc mass: dE/dt = −q̇ᵀDq̇ + q̇ᵀ(Ap + JᵀF) at the state, and E = T + U conserved
+    along a 0.2 s RK4 integration without damping and inputs (criteria of the tests above)."""
+    assert np.any(case[0].gravity != 0) and case[0].structure.arc_links
+    check_energy_rate(case)
+    check_rk4_energy(case)
