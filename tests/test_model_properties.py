@@ -387,10 +387,13 @@ def check_energy_rate(case):
     out = evaluate(*case)
     dissipation = qd @ out["D"] @ qd
     supplied = qd @ (out["gains"] * p) + qd @ (out["J"].T @ force)
-    # scale: the power of each generalized force on q̇ (M q̈, C q̇, K q, G, A p, Jᵀ F)
+    # scale: the power of each generalized force on q̇ (M q̈, C q̇, K q, G, A p, Jᵀ F), and the
+    # rate of change of T along q (|q̇|ᵀ|M||q̇| |q̇|), the size of dE's roundoff also when every
+    # force happens to be orthogonal to q̇ (e.g. a soft link spinning at constant rate)
     M, C, K, G = (out[k] for k in "MCKG")
     forces = (M @ out["qdd"], C @ qd, K @ q, G, out["gains"] * p, out["J"].T @ force)
     scale = sum(float(np.abs(qd) @ np.abs(f)) for f in forces) + dissipation
+    scale += float(np.abs(qd) @ np.abs(M) @ np.abs(qd)) * float(np.max(np.abs(qd)))
     assert np.isfinite(out["dE"])
     np.testing.assert_allclose(out["dE"], supplied - dissipation, rtol=0, atol=1e-10 * scale + 1e-300)
 
