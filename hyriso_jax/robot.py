@@ -613,6 +613,8 @@ def describe(robot: Robot) -> str:
             vs.append(f"q{s.joint_var[i] + 1}=joint[{s.group_names[s.var_group[s.joint_var[i]]]}]")
         if s.bend_var[i] >= 0:
             vs.append(f"q{s.bend_var[i] + 1}=bend[{s.group_names[s.var_group[s.bend_var[i]]]}]")
+        if i in s.arc_links:
+            vs.append("(arc mass)")
         lines.append(f"  link {i + 1}: {s.kinds[i]:5s} {s.joints[i]:8s} L={float(robot.lengths[i]):g}  {' '.join(vs)}")
     params = robot.parameters()
     lines.append("  parameters: " + ", ".join(f"{k}={float(v):g}" for k, v in params.items()))
