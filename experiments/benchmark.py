@@ -11,6 +11,10 @@ Sections:
            and warm (persistent compilation cache, in a new process).
   solvers — explicit vs implicit/Rosenbrock solvers on the stiff robust loop: steps, wall time
            and max tip deviation from a tight-tolerance reference solve.
+  startup — time to first result, each in a new process: `hyriso reproduce` cold and warm, `hyriso
+           run` warm, a first `simulate`, the first chunk of the default sweep cold, trace/lower/XLA
+           compile of one solve and of a sweep chunk, and LSODA on the eight paper runs; for one or
+           more source trees side by side (`--trees`).
   tuning — one gradient step of the tuning objective (configs/tuning/circle_adaptive.toml) against
            one forward evaluation of the same batch, and the peak memory (RSS) of each, each in
            a fresh process; for several adjoint checkpoint budgets.
@@ -320,6 +324,174 @@ def bench_compile_cache(horizon: float) -> dict:
                     "is a program of its own (the program cache's compiled program differs from the traced one)"}
 
 
+_STARTUP_CHILD = r"""
+import json, sys, time
+T0 = time.perf_counter()
+mode, spec = sys.argv[1], json.loads(sys.argv[2])
+out = {}
+if mode == "cli":  # the hyriso command in this process, with JAX's compile events summed
+    import collections
+    import jax.monitoring as mon
+    durations, counts = collections.defaultdict(float), collections.Counter()
+    def on_duration(name, secs, **kw):
+        durations[name] += secs
+        counts[name] += 1
+    mon.register_event_duration_secs_listener(on_duration)
+    mon.register_event_listener(lambda name, **kw: counts.update([name]))
+    from hyriso_jax.cli import main
+    out["returncode"] = main(spec["argv"])
+    short = {"/jax/core/compile/jaxpr_trace_duration": "trace_s", "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+             "/jax/core/compile/backend_compile_duration": "xla_compile_s",
+             "/jax/compilation_cache/cache_retrieval_time_sec": "cache_retrieval_s"}
+    out.update({v: durations.get(k, 0.0) for k, v in short.items()})
+    out["n_backend_compiles"] = counts["/jax/core/compile/backend_compile_duration"]
+    out["n_cache_hits"] = counts["/jax/compilation_cache/cache_hits"]
+    out["n_traces"] = counts["/jax/core/compile/jaxpr_trace_duration"]
+elif mode == "simulate":  # a library user's first simulate of a structure (no persistent cache)
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    from hyriso_jax.xla_flags import enable_cpu_loop_kernels
+    enable_cpu_loop_kernels()
+    from hyriso_jax.config import load_run
+    from hyriso_jax.simulation import simulate
+    rc = load_run(spec["config"])
+    t1 = time.perf_counter()
+    jax.block_until_ready(simulate(rc.scenario, rc.solver))
+    out["first_call_s"] = time.perf_counter() - t1
+elif mode == "split":  # trace vs lower vs XLA compile of one solve and of a sweep chunk (no cache)
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    from hyriso_jax.xla_flags import enable_cpu_loop_kernels, compiler_options
+    enable_cpu_loop_kernels()
+    import equinox as eqx, numpy as np, jax.numpy as jnp
+    from hyriso_jax.config import load_run, load_sweep
+    from hyriso_jax import runner, batch
+    def split(fn, args):
+        dynamic, static = eqx.partition(args, eqx.is_array)
+        leaves, treedef = jax.tree.flatten(dynamic)
+        def flat(*arrays):
+            return fn(*eqx.combine(jax.tree.unflatten(treedef, arrays), static))
+        jitted = jax.jit(flat, compiler_options=compiler_options() or None)
+        t0 = time.perf_counter(); traced = jitted.trace(*leaves); t1 = time.perf_counter()
+        lowered = traced.lower(); t2 = time.perf_counter()
+        compiled = lowered.compile(); t3 = time.perf_counter()
+        jax.block_until_ready(compiled(*leaves)); t4 = time.perf_counter()
+        return {"trace_s": t1 - t0, "lower_s": t2 - t1, "xla_compile_s": t3 - t2, "first_run_s": t4 - t3,
+                "stablehlo_chars": len(lowered.as_text())}
+    for kind in ("adaptive", "robust"):
+        rc = load_run(spec["run_" + kind])
+        out["solve_" + kind] = split(runner._simulate_with_metrics.__wrapped__, (rc.scenario, rc.solver))
+    cfg = load_sweep(spec["sweep"])
+    idx, B = batch.pad_indices(np.arange(cfg.chunk), 1)
+    layout = batch.resolve_layout(cfg.layout, cfg.controllers, cfg.run.solver, B)
+    args = (jnp.asarray(idx), jnp.asarray(cfg.seed, jnp.uint32), cfg.run.scenario, dict(cfg.controllers), cfg.model,
+            cfg.run.solver, 1, layout)
+    out["batch"] = split(batch._batch_sharded.__wrapped__, args)
+    out["batch"].update(B=int(B), layout=layout)
+elif mode == "scipy":  # LSODA on the library's jitted closed-loop vector field, for each run
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+    from jax.flatten_util import ravel_pytree
+    from scipy.integrate import solve_ivp
+    from hyriso_jax.paper import load_paper_runs
+    from hyriso_jax.simulation import initial_state, vector_field
+    runs = load_paper_runs(spec.get("configs"), quick=spec.get("quick", False))
+    solve_s, rows = 0.0, {}
+    for name, rc in runs.items():
+        sc = rc.scenario
+        y0, unravel = ravel_pytree(initial_state(sc))
+        f = lambda t, y, sc=sc, unravel=unravel: ravel_pytree(vector_field(t, unravel(y), sc))[0]
+        fj, jj = jax.jit(f), jax.jit(jax.jacfwd(f, argnums=1))
+        fun, jac = (lambda t, y: np.asarray(fj(t, y))), (lambda t, y: np.asarray(jj(t, y)))
+        t0 = time.perf_counter()
+        sol = solve_ivp(fun, (0.0, float(sc.t1)), np.asarray(y0), method="LSODA", rtol=rc.solver.rtol, atol=rc.solver.atol, jac=jac,
+                        t_eval=np.linspace(0.0, float(sc.t1), rc.solver.n_save))
+        rows[name] = {"wall_s": time.perf_counter() - t0, "nfev": int(sol.nfev), "status": int(sol.status)}
+    out["runs"] = rows
+out["from_start_s"] = time.perf_counter() - T0
+print("STARTUP-JSON " + json.dumps(out))
+"""
+
+
+def _startup_child(mode: str, spec: dict, env: dict) -> dict:
+    """Run one measurement of the startup section in a new process; its wall time from before the
+    process starts to its exit is ``wall_s`` (interpreter start and imports included)."""
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, "-c", _STARTUP_CHILD, mode, json.dumps(spec)], capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("STARTUP-JSON ")]
+    if res.returncode != 0 or not lines:
+        raise RuntimeError(f"startup child {mode} failed ({res.returncode}):\n{res.stderr[-3000:]}")
+    return {**json.loads(lines[-1][len("STARTUP-JSON "):]), "wall_s": wall}
+
+
+def bench_startup(trees: list[str], rounds: int, quick: bool) -> dict:
+    """Time to first result, each measurement a new process (``wall_s``: from before the process
+    starts to its exit), with the caches (``HYRISO_CACHE_DIR``: JAX's persistent compilation cache
+    and the program cache) in a new temporary folder per tree and round:
+
+    - ``hyriso reproduce`` cold (empty caches), then warm (the same caches again);
+    - ``hyriso run configs/paper/circle_adaptive.toml`` warm (after the reproduction filled the caches);
+    - a library user's first ``simulate`` of the adaptive and of the robust circle (no persistent cache);
+    - the first chunk of the default sweep (``configs/sweeps/circle_pm20.toml``: two controllers,
+      chunk 64), cold;
+    - trace, lowering and XLA compile of one solve (``runner.execute``'s program) and of that
+      sweep chunk (one device), split by ``jax.stages``, no cache;
+    - SciPy: ``solve_ivp`` LSODA (rtol/atol of the run configs, the same save grid) on the library's
+      own closed-loop vector field, jit-compiled (and its ``jacfwd`` Jacobian), for each of the eight
+      paper runs; its ``wall_s`` from process start includes those jit compiles.
+
+    ``trees``: source folders put first on ``PYTHONPATH`` (e.g. main's commit and this branch); each
+    round measures every tree, one after the other, so that before and after share the machine's load.
+    """
+    import shutil
+    import tempfile
+
+    paper_dir = ROOT / "configs" / "paper"
+    sweep = ROOT / "configs" / "sweeps" / "circle_pm20.toml"
+    quick_flag = ["--quick"] if quick else []
+    out = {"trees": trees, "rounds": [], "quick": quick}
+    for r in range(rounds):
+        round_rows = {}
+        for tree in trees:
+            cache = Path(tempfile.mkdtemp(prefix="hyriso_startup_"))
+            work = Path(tempfile.mkdtemp(prefix="hyriso_startup_out_"))
+            env = dict(os.environ, HYRISO_CACHE_DIR=str(cache / "cache"), PYTHONPATH=os.pathsep.join([tree, os.environ.get("PYTHONPATH", "")]))
+            env.pop("EQX_ON_ERROR", None)
+            rows = {}
+            try:
+                repro = ["reproduce", "--configs", str(paper_dir), "--no-progress", *quick_flag]
+                rows["reproduce_cold"] = _startup_child("cli", {"argv": [*repro, "--out", str(work / "cold")]}, env)
+                rows["reproduce_warm"] = _startup_child("cli", {"argv": [*repro, "--out", str(work / "warm")]}, env)
+                run = ["run", str(paper_dir / "circle_adaptive.toml"), "--out", str(work / "run")] + (["--horizon", "10"] if quick else [])
+                _startup_child("cli", {"argv": run}, env)  # fills the caches for this exact run (a quick reproduction has other horizons)
+                rows["run_warm"] = _startup_child("cli", {"argv": run}, env)
+                env_nocache = dict(env, HYRISO_CACHE_DIR="off")
+                for kind in ("adaptive", "robust"):
+                    rows[f"simulate_{kind}"] = _startup_child("simulate", {"config": str(paper_dir / f"circle_{kind}.toml")}, env_nocache)
+                shutil.rmtree(cache, ignore_errors=True)
+                sw = ["sweep", str(sweep), "--out", str(work / "sweep"), "--no-progress", "--samples", "64", "--chunk", "64"]
+                rows["sweep_first_chunk_cold"] = _startup_child("cli", {"argv": sw}, env)
+                rows["split"] = _startup_child("split", {"run_adaptive": str(paper_dir / "circle_adaptive.toml"),
+                                                         "run_robust": str(paper_dir / "circle_robust.toml"), "sweep": str(sweep)}, env_nocache)
+                rows["scipy"] = _startup_child("scipy", {"configs": str(paper_dir), "quick": quick}, env_nocache)
+            finally:
+                shutil.rmtree(cache, ignore_errors=True)
+                shutil.rmtree(work, ignore_errors=True)
+            round_rows[tree] = rows
+            s = rows["split"]
+            print(f"  round {r} {tree}: reproduce cold {rows['reproduce_cold']['wall_s']:.1f}s "
+                  f"({rows['reproduce_cold']['n_backend_compiles']} compiles), warm {rows['reproduce_warm']['wall_s']:.1f}s; "
+                  f"run warm {rows['run_warm']['wall_s']:.1f}s; first simulate {rows['simulate_adaptive']['wall_s']:.1f}s / "
+                  f"{rows['simulate_robust']['wall_s']:.1f}s; sweep chunk cold {rows['sweep_first_chunk_cold']['wall_s']:.1f}s; "
+                  f"SciPy eight runs {rows['scipy']['wall_s']:.1f}s; solve trace/lower/compile "
+                  f"{s['solve_adaptive']['trace_s']:.1f}/{s['solve_adaptive']['lower_s']:.1f}/{s['solve_adaptive']['xla_compile_s']:.1f}s, "
+                  f"batch {s['batch']['trace_s']:.1f}/{s['batch']['lower_s']:.1f}/{s['batch']['xla_compile_s']:.1f}s", flush=True)
+        out["rounds"].append(round_rows)
+    return out
+
+
 def bench_solvers(quick: bool, horizon: float) -> list[dict]:
     from hyriso_jax.simulation import simulate
 
@@ -455,10 +627,28 @@ def write_markdown(path: Path, res: dict) -> None:
               f"{r.get('first_result_from_call_s', float('nan')):.1f} | {r.get('first_result_from_start_s', float('nan')):.1f} |"
               for r in c["rows"]]
         L.append("")
+    if "startup" in res:
+        st = res["startup"]
+        L += ["## Time to first result (new process each row; wall time from process start)", "",
+              f"{'Quick mode (shortened horizons). ' if st.get('quick') else ''}Trees side by side, alternating in each round: "
+              + ", ".join(f"`{t}`" for t in st["trees"]) + ". SciPy: LSODA on the library's jitted closed-loop vector field "
+              "and its jacfwd Jacobian (jit compiles included in its wall time).", "",
+              "| round | tree | reproduce cold [s] (compiles) | reproduce warm [s] | run warm [s] | first simulate adaptive / robust [s] "
+              "| sweep chunk cold [s] | SciPy eight runs [s] | solve trace / lower / XLA [s] | sweep chunk trace / lower / XLA [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+        for i, rnd in enumerate(st["rounds"]):
+            for tree, r in rnd.items():
+                s_, b_ = r["split"]["solve_adaptive"], r["split"]["batch"]
+                L.append(f"| {i} | `{tree}` | {r['reproduce_cold']['wall_s']:.1f} ({r['reproduce_cold']['n_backend_compiles']}) | "
+                         f"{r['reproduce_warm']['wall_s']:.1f} | {r['run_warm']['wall_s']:.1f} | {r['simulate_adaptive']['wall_s']:.1f} / "
+                         f"{r['simulate_robust']['wall_s']:.1f} | {r['sweep_first_chunk_cold']['wall_s']:.1f} | {r['scipy']['wall_s']:.1f} | "
+                         f"{s_['trace_s']:.1f} / {s_['lower_s']:.1f} / {s_['xla_compile_s']:.1f} | "
+                         f"{b_['trace_s']:.1f} / {b_['lower_s']:.1f} / {b_['xla_compile_s']:.1f} |")
+        L.append("")
     path.write_text("\n".join(L))
 
 
-ALL_SECTIONS = ("model", "solvers", "batch", "tuning", "compile_cache")
+ALL_SECTIONS = ("model", "solvers", "batch", "tuning", "compile_cache", "startup")
 
 
 def main(argv=None):
@@ -481,6 +671,9 @@ def main(argv=None):
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
     p.add_argument("--batch-repeat", type=int, default=2, help="timed calls per batch size; the fastest counts")
     p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
+    p.add_argument("--trees", default="", help="startup section: comma-separated source folders to measure side by side "
+                   "(each first on PYTHONPATH; default: this checkout)")
+    p.add_argument("--startup-rounds", type=int, default=2, help="startup section: rounds over the trees")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
     unknown = sorted(set(sections) - set(ALL_SECTIONS))
@@ -547,6 +740,11 @@ def main(argv=None):
     if "compile_cache" in sections:
         print("compile cache:", flush=True)
         res["compile_cache"] = bench_compile_cache(horizon)
+        save()
+    if "startup" in sections:
+        print("startup:", flush=True)
+        res["startup"] = bench_startup(args.trees.split(",") if args.trees else [str(ROOT)], 1 if args.quick else args.startup_rounds,
+                                       args.quick)
         save()
     print(f"wrote {out / 'benchmark.json'} and {out / 'benchmark.md'}")
 
