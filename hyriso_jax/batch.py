@@ -18,10 +18,15 @@ in the benchmark records).  The rule looks at the batch, not at the per-device s
 sweep runs in the same layout on any number of devices.  Multi-host: initialise
 ``jax.distributed`` first; ``jax.devices()`` then spans every host and the same call shards over
 all of them.
+
+:func:`share_programs` prepares configured runs (the paper's eight, say) to run as few compiled
+programs as their structures allow: runs that differ only by a missing disturbance or missing
+subtasks get those switched off instead, and then run one after the other on one program.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import equinox as eqx
@@ -36,6 +41,7 @@ from .controllers import AbstractController
 from .metrics import run_metrics
 from .parameters import theta
 from .programs import ProgramCache
+from .runner import RunConfig
 from .simulation import Scenario, SolverConfig, is_implicit, resolve_solver, solve, trajectory
 from .uncertainty import UncertaintyModel, sample_key
 from .xla_flags import filter_jit, outside_loop_kernels
@@ -202,3 +208,68 @@ def batch_metrics(
             layout)
     out = _batch_sharded(*args) if programs is None else programs(_batch_sharded, *args)
     return jax.tree.map(lambda x: x[:B], out) if idx_p.shape[0] != B else out
+
+
+def _program_key(scenario: Scenario, solver: SolverConfig) -> tuple:
+    """What a run's compiled program depends on: the structure (static fields included), shapes
+    and dtypes of its scenario, and its solver config."""
+    leaves, treedef = jax.tree.flatten(scenario)
+    # arrays by shape and dtype; other leaves (static to filter_jit) by value
+    return treedef, [(x.shape, x.dtype) if eqx.is_array(x) else x for x in leaves], solver
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    return a[0] == b[0] and a[1] == b[1] and a[2] == b[2]
+
+
+def share_programs(runs: Mapping[str, RunConfig]) -> dict[str, RunConfig]:
+    """The runs, each with the disturbance and subtasks that another run of its group has and it
+    lacks switched off (:meth:`~hyriso_jax.disturbances.AbstractDisturbance.switched_off`,
+    :meth:`~hyriso_jax.subtasks.AbstractSubtask.switched_off`: a zero force without breakpoints,
+    weight 0), so that a group runs on one compiled program; a group is the runs whose scenarios
+    agree in everything else (structure, shapes, solver config).  Within a group the first
+    disturbance and the first longest tuple of subtasks are the ones switched off for the others;
+    a run keeps its own if it has one, and keeps its lack of one if there is no switched-off copy.
+
+    A switched-off term adds exact zeros, but the program differs from the run's own (XLA:CPU
+    contracts multiplications and additions into fused multiply-adds across whatever the program
+    holds), so a run's results change by rounding, which the adaptive step-size control and the
+    implicit solvers' Newton iterations amplify (for the paper's runs: at most about 1e-8 of an
+    array's largest value, on the robust law; the benchmark records and ``tests/test_paper_batch.py``).
+    """
+    names = list(runs)
+    groups: list[tuple[tuple, list[str]]] = []
+    for name in names:
+        rc = runs[name]
+        key = _program_key(dataclasses.replace(rc.scenario, disturbance=None, subtasks=()), rc.solver)
+        for k, members in groups:
+            if _same(k, key):
+                members.append(name)
+                break
+        else:
+            groups.append((key, [name]))
+    out = {}
+    for _, members in groups:
+        scs = [runs[n].scenario for n in members]
+        disturbance = next((sc.disturbance for sc in scs if sc.disturbance is not None), None)
+        subtasks = max((sc.subtasks for sc in scs), key=len)
+        off_d = None if disturbance is None else disturbance.switched_off()
+        off_s = tuple(st.switched_off() for st in subtasks)
+        for n, sc in zip(members, scs):
+            if sc.disturbance is None and off_d is not None:
+                sc = dataclasses.replace(sc, disturbance=off_d)
+            if not sc.subtasks and off_s and all(st is not None for st in off_s):
+                sc = dataclasses.replace(sc, subtasks=off_s)
+            rc = runs[n]
+            out[n] = RunConfig(rc.name, sc, rc.solver, rc.source)
+    return {n: out[n] for n in names}
+
+
+def program_count(runs: Mapping[str, RunConfig]) -> int:
+    """The number of distinct compiled programs ``runs`` need (by structure, shapes and solver config)."""
+    keys: list = []
+    for rc in runs.values():
+        key = _program_key(rc.scenario, rc.solver)
+        if not any(_same(key, k) for k in keys):
+            keys.append(key)
+    return len(keys)

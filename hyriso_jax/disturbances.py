@@ -37,6 +37,12 @@ class AbstractDisturbance(eqx.Module):
         """Times at which the disturbance jumps (none here)."""
         return jnp.zeros((0,))
 
+    def switched_off(self) -> "AbstractDisturbance | None":
+        """A copy of the same structure (pytree and static fields) that exerts no force and has no
+        breakpoint inside any horizon, so that a scenario without a disturbance can run on the
+        compiled program of one with it; None if there is no such copy (the default)."""
+        return None
+
 
 class AbstractTipForce(AbstractDisturbance):
     """A tip force ``F(t)`` (``2``) entering eq. (1) as ``Jᵀ F`` (``entry="physical"``) or eq. (2)
@@ -77,6 +83,10 @@ class StepForce(AbstractTipForce):
 
     def breakpoints(self):
         return self.onset[None]
+
+    def switched_off(self):
+        """F = 0 from t = +inf (no breakpoint: the step-size controller steps as without a force)."""
+        return eqx.tree_at(lambda d: (d.force, d.onset), self, (0.0 * self.force, jnp.full_like(self.onset, jnp.inf)))
 
 
 class ForceFunction(AbstractTipForce):

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .batch import share_programs
 from .builtin_robots import configs_dir
 from .config import ConfigError, load_run
 from .plotting import save_error_figure, save_pose_grid
@@ -140,8 +141,15 @@ def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick:
 
 def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, progress: bool = True) -> dict:
     """Run the eight paper runs, write their outputs, the paper-style figures, ``results.json``
-    and ``results.md`` into ``out``.  Every config is validated before anything runs."""
+    and ``results.md`` into ``out``.  Every config is validated before anything runs.
+
+    The runs of one reference and controller differ only by a force (0 or F) or a subtask (weight
+    0 or 1), so they run one after the other on one compiled program each (four programs;
+    :func:`~hyriso_jax.batch.share_programs`): the undisturbed runs with the force switched off,
+    the runs without the subtask with its weight 0, which agrees with their own programs to
+    rounding (see there)."""
     runs = load_paper_runs(config_dir, quick)  # raises before any output is written
+    shared = share_programs(runs)  # four programs for the eight runs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -151,7 +159,7 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(runs), desc="paper runs", unit="run")
-    for name, rc in runs.items():
+    for name, rc in shared.items():
         res = execute(rc)
         save_run(out / name, res, rc.scenario)
         metrics[name] = res.metrics

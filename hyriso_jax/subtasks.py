@@ -54,6 +54,12 @@ class AbstractSubtask(eqx.Module):
     def potential(self, robot: Robot, q: Float[Array, " n"]) -> Float[Array, ""]:
         """f(q), a scalar."""
 
+    def switched_off(self) -> AbstractSubtask | None:
+        """A copy of the same structure (pytree and static fields) whose potential is zero (ψ = 0),
+        so that a scenario without this subtask can run on the compiled program of one with it;
+        None if there is no such copy (the default)."""
+        return None
+
 
 class ObstacleAvoidance(AbstractSubtask):
     """Σ_k Σ_j (min{0, (d²_jk − R²)/(d²_jk − r²)})² over robot points j and obstacles k.
@@ -110,6 +116,10 @@ class ObstacleAvoidance(AbstractSubtask):
         ratio = (d2 - self.R**2) / _soft_positive(d2 - self.r**2, delta)
         return self.weight * jnp.sum(jnp.minimum(0.0, ratio) ** 2)
 
+    def switched_off(self):
+        """Weight 0: f = 0 and ψ = 0."""
+        return eqx.tree_at(lambda s: s.weight, self, 0.0 * self.weight)
+
 
 class JointLimits(AbstractSubtask):
     """Π_j 1/((q_max,j − q_j)(q_j − q_min,j)) over the limited variables (paper Sec. IV-B).
@@ -151,6 +161,10 @@ class JointLimits(AbstractSubtask):
         factor = jnp.where(jnp.asarray(self.active), factor, 1.0)
         return self.weight * jnp.prod(factor)
 
+    def switched_off(self):
+        """Weight 0: f = 0 and ψ = 0."""
+        return eqx.tree_at(lambda s: s.weight, self, 0.0 * self.weight)
+
 
 class JointCentring(AbstractSubtask):
     """½ w ‖q − q_c‖²: a joint-centring potential, ψ = −w (q − q_c) through eq. (13).
@@ -178,6 +192,10 @@ class JointCentring(AbstractSubtask):
 
     def potential(self, robot, q):
         return 0.5 * self.weight * jnp.sum((q - self.center) ** 2)
+
+    def switched_off(self):
+        """Weight 0: f = 0 and ψ = 0."""
+        return eqx.tree_at(lambda s: s.weight, self, 0.0 * self.weight)
 
 
 def subtask_potential(subtasks: tuple[AbstractSubtask, ...], robot: Robot, q) -> Float[Array, ""]:
