@@ -34,8 +34,8 @@ def _setup_jax(cache: bool = True, cpu_devices: bool = False) -> None:
     - with ``cpu_devices`` (the sweeps): one JAX CPU device per core (:func:`_cpu_devices_per_core`);
     - float64 (``jax_enable_x64``);
     - XLA:CPU loop kernels (:func:`hyriso_jax.xla_flags.enable_cpu_loop_kernels`);
-    - JAX's persistent compilation cache in ``_cache_dir()`` (sweeps keep their traced programs
-      in its ``programs/`` folder, :func:`_program_cache`).
+    - JAX's persistent compilation cache in ``_cache_dir()`` (the commands keep their traced
+      programs in its ``programs/`` folder, :func:`_program_cache`).
     """
     where = _cache_dir() if cache else None
     if where is not None and "EQX_ON_ERROR" not in os.environ and "equinox" not in sys.modules:
@@ -55,8 +55,9 @@ def _setup_jax(cache: bool = True, cpu_devices: bool = False) -> None:
 
 
 def _program_cache():
-    """The sweeps' :class:`~hyriso_jax.programs.ProgramCache` (``HYRISO_CACHE_DIR/programs``; None
-    with the cache off): a new process re-running a sweep structure then skips tracing."""
+    """The :class:`~hyriso_jax.programs.ProgramCache` of ``run``, ``reproduce``, ``sweep`` and
+    ``run-sample`` (``HYRISO_CACHE_DIR/programs``; None with the cache off): a new process running
+    a structure seen before skips tracing."""
     from .programs import ProgramCache
 
     where = _cache_dir()
@@ -107,7 +108,7 @@ def _cmd_run(args) -> int:
             raise SystemExit(f"hyriso run: error: --horizon: expected a finite number > 0, got {args.horizon}")
         rc = with_horizon(rc, args.horizon)
     out = Path(args.out) if args.out else Path("runs") / rc.name
-    res = execute(rc)
+    res = execute(rc, programs=_program_cache())
     paths = save_run(out, res, rc.scenario)
     m = res.metrics
     print(f"{rc.name}: status {m['status_name']}, rms error {m['rms_error']:.4g} m, "
@@ -119,7 +120,8 @@ def _cmd_run(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .paper import reproduce
 
-    res = reproduce(Path(args.out), quick=args.quick, config_dir=args.configs, progress=not args.no_progress)
+    res = reproduce(Path(args.out), quick=args.quick, config_dir=args.configs, progress=not args.no_progress,
+                    programs=_program_cache())
     for c in res["claims"]:
         print(f"claim ({c.key}): {c.verdict} — {c.evidence}")
     print(f"wrote {args.out}/results.md ({res['wall_s']:.1f} s)")
@@ -156,10 +158,11 @@ def _cmd_run_sample(args) -> int:
     from .uncertainty import sample_key
 
     cfg = load_sweep(args.config, seed=args.seed)
+    programs = _program_cache()
     sc = cfg.model.sample_scenario(sample_key(cfg.seed, args.index), cfg.run.scenario)
     for name, ctrl in cfg.controllers.items():
         rc = RunConfig(f"{cfg.name}_sample{args.index}_{name}", eqx.tree_at(lambda s: s.controller, sc, ctrl), cfg.run.solver, cfg.source)
-        res = execute(rc)
+        res = execute(rc, programs=programs)
         out = Path(args.out) / name
         save_run(out, res, rc.scenario)
         print(f"{name}: status {res.metrics['status_name']}, rms error {res.metrics['rms_error']:.4g} m -> {out}/")

@@ -27,6 +27,7 @@ from .batch import share_programs
 from .builtin_robots import configs_dir
 from .config import ConfigError, load_run
 from .plotting import save_error_figure, save_pose_grid
+from .programs import ProgramCache
 from .runner import RunConfig, atomic_write_text, execute, save_run, to_jsonable, trajectory_arrays, with_horizon
 
 RUN_NAMES = (
@@ -139,7 +140,8 @@ def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, progress: bool = True) -> dict:
+def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, progress: bool = True,
+              programs: ProgramCache | None = None) -> dict:
     """Run the eight paper runs, write their outputs, the paper-style figures, ``results.json``
     and ``results.md`` into ``out``.  Every config is validated before anything runs.
 
@@ -147,7 +149,8 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
     0 or 1), so they run one after the other on one compiled program each (four programs;
     :func:`~hyriso_jax.batch.share_programs`): the undisturbed runs with the force switched off,
     the runs without the subtask with its weight 0, which agrees with their own programs to
-    rounding (see there)."""
+    rounding (see there).
+    ``programs``: a :class:`~hyriso_jax.programs.ProgramCache` for the traced programs."""
     runs = load_paper_runs(config_dir, quick)  # raises before any output is written
     shared = share_programs(runs)  # four programs for the eight runs
     out = Path(out)
@@ -160,7 +163,7 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
 
         bar = tqdm(total=len(runs), desc="paper runs", unit="run")
     for name, rc in shared.items():
-        res = execute(rc)
+        res = execute(rc, programs=programs)
         save_run(out / name, res, rc.scenario)
         metrics[name] = res.metrics
         arrays[name] = trajectory_arrays(res, rc.scenario)

@@ -51,7 +51,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from .runner import atomic_write_bytes
+from ._atomic import atomic_write_bytes
 from .xla_flags import compiler_options
 
 _FORMAT = 2  # bump when the key or the file layout changes

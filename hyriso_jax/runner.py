@@ -6,8 +6,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -17,9 +15,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._atomic import atomic_write_bytes, atomic_write_text, remove_stale_temporaries  # noqa: F401 (re-exported)
 from .kinematics import robot_shape
 from .metrics import run_metrics, status_name
 from .plotting import save_run_figures
+from .programs import ProgramCache
 from .simulation import Scenario, SolverConfig, Trajectory, resolve_solver, simulate
 from .xla_flags import filter_jit
 
@@ -49,8 +49,10 @@ class RunResult:
 
 @filter_jit
 def _simulate_with_metrics(scenario: Scenario, solver: SolverConfig):
+    """The trajectory's fields (a dict, so that the program cache can store the output's
+    structure) and the run's metrics."""
     traj = simulate(scenario, solver)
-    return traj, run_metrics(traj, scenario)
+    return {f.name: getattr(traj, f.name) for f in dataclasses.fields(traj)}, run_metrics(traj, scenario)
 
 
 def with_horizon(rc: RunConfig, horizon: float, n_save: int | None = None) -> RunConfig:
@@ -60,11 +62,17 @@ def with_horizon(rc: RunConfig, horizon: float, n_save: int | None = None) -> Ru
     return RunConfig(rc.name, sc, solver, rc.source)
 
 
-def execute(rc: RunConfig) -> RunResult:
-    """Simulate a run and compute its metrics (one jit-compiled call)."""
+def execute(rc: RunConfig, programs: ProgramCache | None = None) -> RunResult:
+    """Simulate a run and compute its metrics (one jit-compiled call).
+
+    With ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache`) the traced program is kept on
+    disk, so that a new process running the same structure skips tracing (the same program: the
+    same numbers)."""
     t0 = time.perf_counter()
-    traj, m = _simulate_with_metrics(rc.scenario, rc.solver)
-    traj, m = jax.block_until_ready((traj, m))
+    args = (rc.scenario, rc.solver)
+    fields, m = _simulate_with_metrics(*args) if programs is None else programs(_simulate_with_metrics, *args)
+    fields, m = jax.block_until_ready((fields, m))
+    traj = Trajectory(**fields)
     wall = time.perf_counter() - t0
     metrics = {k: np.asarray(v) for k, v in m.items()}
     metrics = {k: (v.item() if v.ndim == 0 else v) for k, v in metrics.items()}
@@ -107,35 +115,10 @@ def to_jsonable(x):
     return x
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write a file atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def remove_stale_temporaries(folder: Path) -> int:
-    """Delete the temporary files that :func:`atomic_write_bytes` leaves in ``folder`` when its
-    process is killed mid-write (``.NAME.XXXX.tmp``; the file NAME itself was never replaced, so
-    nothing finished is lost).  Returns how many were removed.  Call it only when no other process
-    writes into ``folder``."""
-    n = 0
-    for tmp in Path(folder).glob(".*.tmp"):
-        if tmp.is_file():
-            tmp.unlink()
-            n += 1
-    return n
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
+@filter_jit
+def _robot_shapes(robot, q):
+    """The robot's shape at each row of ``q`` (one program, not an op-by-op vmap)."""
+    return jax.vmap(lambda qi: robot_shape(robot, qi))(q)
 
 
 def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -> dict[str, np.ndarray]:
@@ -147,8 +130,7 @@ def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -
             out[k] = np.asarray(leaf)
     valid = np.flatnonzero(np.asarray(tr.valid))
     idx = valid[np.linspace(0, len(valid) - 1, n_poses).round().astype(int)]
-    q_sel = jnp.asarray(out["q"][idx])
-    out["shapes"] = np.asarray(jax.vmap(lambda q: robot_shape(scenario.plant, q))(q_sel))
+    out["shapes"] = np.asarray(_robot_shapes(scenario.plant, jnp.asarray(out["q"][idx])))
     out["pose_times"] = out["t"][idx]
     return out
 
