@@ -49,10 +49,10 @@ class RunResult:
 
 @filter_jit
 def _simulate_with_metrics(scenario: Scenario, solver: SolverConfig):
-    """The trajectory's fields (a dict, so that the program cache can store the output's
-    structure) and the run's metrics."""
+    """The trajectory's fields (a tuple in their order: a structure the program cache can store,
+    and the same program as for the trajectory itself) and the run's metrics."""
     traj = simulate(scenario, solver)
-    return {f.name: getattr(traj, f.name) for f in dataclasses.fields(traj)}, run_metrics(traj, scenario)
+    return tuple(getattr(traj, f.name) for f in dataclasses.fields(traj)), run_metrics(traj, scenario)
 
 
 def with_horizon(rc: RunConfig, horizon: float, n_save: int | None = None) -> RunConfig:
@@ -72,7 +72,7 @@ def execute(rc: RunConfig, programs: ProgramCache | None = None) -> RunResult:
     args = (rc.scenario, rc.solver)
     fields, m = _simulate_with_metrics(*args) if programs is None else programs(_simulate_with_metrics, *args)
     fields, m = jax.block_until_ready((fields, m))
-    traj = Trajectory(**fields)
+    traj = Trajectory(*fields)
     wall = time.perf_counter() - t0
     metrics = {k: np.asarray(v) for k, v in m.items()}
     metrics = {k: (v.item() if v.ndim == 0 else v) for k, v in metrics.items()}

@@ -370,10 +370,7 @@ def trajectory(sc: Scenario, config: SolverConfig, sol: diffrax.Solution) -> Tra
     t = jnp.linspace(jnp.zeros((), sc.t1.dtype), sc.t1, config.n_save)  # the grid (diffrax puts inf past an event)
     valid = jnp.all(jnp.stack([jnp.all(jnp.isfinite(l), axis=tuple(range(1, l.ndim))) for l in jax.tree.leaves(sol.ys)]), 0)
     ys = jax.tree.map(lambda l, l0: jnp.where(valid.reshape((-1,) + (1,) * (l.ndim - 1)), l, l0), sol.ys, y0)
-    # on a CPU a loop over the save points, not a vmap: the loop compiles into one kernel and the vmap
-    # into one per fusion, a several times longer compile for the same run time (benchmark records)
-    terms = lambda a: loop_terms(a[0], a[1], sc)  # noqa: E731
-    lt = jax.lax.map(terms, (t, ys)) if jax.default_backend() == "cpu" else jax.vmap(terms)((t, ys))
+    lt = jax.vmap(lambda ti, yi: loop_terms(ti, yi, sc))(t, ys)
     nan = lambda a: jnp.where(valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, jnp.nan)  # noqa: E731
     dist = None
     if sc.obstacles is not None:
