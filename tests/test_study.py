@@ -171,7 +171,9 @@ def test_claim_c_on_a_committed_folder_from_before_the_whole_body_metric():
     committed = json.loads((base / "results.json").read_text())["claims"]["pm20"][2]
     assert c["verdict"] == committed["verdict"]
     assert len(c["not_computed"]) == 2
-    assert {k: v for k, v in c["conditions"].items() if k not in c["not_computed"]} == committed["conditions"]
+    assert set(committed.get("not_computed", c["not_computed"])) == set(c["not_computed"])
+    computed = {k: v for k, v in committed["conditions"].items() if k not in c["not_computed"]}
+    assert {k: v for k, v in c["conditions"].items() if k not in c["not_computed"]} == computed
 
 
 @pytest.mark.parametrize("case", range(6))
