@@ -410,6 +410,8 @@ elif mode == "scipy":  # LSODA on the library's jitted closed-loop vector field,
         rows[name] = {"wall_s": time.perf_counter() - t0, "nfev": int(sol.nfev), "status": int(sol.status)}
     out["runs"] = rows
 out["from_start_s"] = time.perf_counter() - T0
+import hyriso_jax
+out["package"] = hyriso_jax.__file__  # which tree ran
 print("STARTUP-JSON " + json.dumps(out))
 """
 
@@ -417,8 +419,12 @@ print("STARTUP-JSON " + json.dumps(out))
 def _startup_child(mode: str, spec: dict, env: dict) -> dict:
     """Run one measurement of the startup section in a new process; its wall time from before the
     process starts to its exit is ``wall_s`` (interpreter start and imports included)."""
+    import tempfile
+
     t0 = time.perf_counter()
-    res = subprocess.run([sys.executable, "-c", _STARTUP_CHILD, mode, json.dumps(spec)], capture_output=True, text=True, env=env)
+    with tempfile.TemporaryDirectory(prefix="hyriso_startup_cwd_") as cwd:  # not a checkout: `-c` puts the cwd first on sys.path
+        res = subprocess.run([sys.executable, "-c", _STARTUP_CHILD, mode, json.dumps(spec)], capture_output=True, text=True,
+                             env=env, cwd=cwd)
     wall = time.perf_counter() - t0
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("STARTUP-JSON ")]
     if res.returncode != 0 or not lines:
@@ -426,7 +432,10 @@ def _startup_child(mode: str, spec: dict, env: dict) -> dict:
     return {**json.loads(lines[-1][len("STARTUP-JSON "):]), "wall_s": wall}
 
 
-def bench_startup(trees: list[str], rounds: int, quick: bool) -> dict:
+STARTUP_ROWS = ("reproduce", "run", "simulate", "sweep", "split", "scipy")
+
+
+def bench_startup(trees: list[str], rounds: int, quick: bool, rows_wanted=STARTUP_ROWS) -> dict:
     """Time to first result, each measurement a new process (``wall_s``: from before the process
     starts to its exit), with the caches (``HYRISO_CACHE_DIR``: JAX's persistent compilation cache
     and the program cache) in a new temporary folder per tree and round:
@@ -444,6 +453,7 @@ def bench_startup(trees: list[str], rounds: int, quick: bool) -> dict:
 
     ``trees``: source folders put first on ``PYTHONPATH`` (e.g. main's commit and this branch); each
     round measures every tree, one after the other, so that before and after share the machine's load.
+    ``rows_wanted``: the groups of rows to measure (``STARTUP_ROWS``).
     """
     import shutil
     import tempfile
@@ -462,32 +472,32 @@ def bench_startup(trees: list[str], rounds: int, quick: bool) -> dict:
             rows = {}
             try:
                 repro = ["reproduce", "--configs", str(paper_dir), "--no-progress", *quick_flag]
-                rows["reproduce_cold"] = _startup_child("cli", {"argv": [*repro, "--out", str(work / "cold")]}, env)
-                rows["reproduce_warm"] = _startup_child("cli", {"argv": [*repro, "--out", str(work / "warm")]}, env)
+                if "reproduce" in rows_wanted:
+                    rows["reproduce_cold"] = _startup_child("cli", {"argv": [*repro, "--out", str(work / "cold")]}, env)
+                    rows["reproduce_warm"] = _startup_child("cli", {"argv": [*repro, "--out", str(work / "warm")]}, env)
                 run = ["run", str(paper_dir / "circle_adaptive.toml"), "--out", str(work / "run")] + (["--horizon", "10"] if quick else [])
-                _startup_child("cli", {"argv": run}, env)  # fills the caches for this exact run (a quick reproduction has other horizons)
-                rows["run_warm"] = _startup_child("cli", {"argv": run}, env)
+                if "run" in rows_wanted:
+                    _startup_child("cli", {"argv": run}, env)  # fills the caches for this exact run (a quick reproduction has other horizons)
+                    rows["run_warm"] = _startup_child("cli", {"argv": run}, env)
                 env_nocache = dict(env, HYRISO_CACHE_DIR="off")
-                for kind in ("adaptive", "robust"):
-                    rows[f"simulate_{kind}"] = _startup_child("simulate", {"config": str(paper_dir / f"circle_{kind}.toml")}, env_nocache)
+                if "simulate" in rows_wanted:
+                    for kind in ("adaptive", "robust"):
+                        rows[f"simulate_{kind}"] = _startup_child("simulate", {"config": str(paper_dir / f"circle_{kind}.toml")}, env_nocache)
                 shutil.rmtree(cache, ignore_errors=True)
                 sw = ["sweep", str(sweep), "--out", str(work / "sweep"), "--no-progress", "--samples", "64", "--chunk", "64"]
-                rows["sweep_first_chunk_cold"] = _startup_child("cli", {"argv": sw}, env)
-                rows["split"] = _startup_child("split", {"run_adaptive": str(paper_dir / "circle_adaptive.toml"),
-                                                         "run_robust": str(paper_dir / "circle_robust.toml"), "sweep": str(sweep)}, env_nocache)
-                rows["scipy"] = _startup_child("scipy", {"configs": str(paper_dir), "quick": quick}, env_nocache)
+                if "sweep" in rows_wanted:
+                    rows["sweep_first_chunk_cold"] = _startup_child("cli", {"argv": sw}, env)
+                if "split" in rows_wanted:
+                    rows["split"] = _startup_child("split", {"run_adaptive": str(paper_dir / "circle_adaptive.toml"),
+                                                             "run_robust": str(paper_dir / "circle_robust.toml"), "sweep": str(sweep)},
+                                                   env_nocache)
+                if "scipy" in rows_wanted:
+                    rows["scipy"] = _startup_child("scipy", {"configs": str(paper_dir), "quick": quick}, env_nocache)
             finally:
                 shutil.rmtree(cache, ignore_errors=True)
                 shutil.rmtree(work, ignore_errors=True)
             round_rows[tree] = rows
-            s = rows["split"]
-            print(f"  round {r} {tree}: reproduce cold {rows['reproduce_cold']['wall_s']:.1f}s "
-                  f"({rows['reproduce_cold']['n_backend_compiles']} compiles), warm {rows['reproduce_warm']['wall_s']:.1f}s; "
-                  f"run warm {rows['run_warm']['wall_s']:.1f}s; first simulate {rows['simulate_adaptive']['wall_s']:.1f}s / "
-                  f"{rows['simulate_robust']['wall_s']:.1f}s; sweep chunk cold {rows['sweep_first_chunk_cold']['wall_s']:.1f}s; "
-                  f"SciPy eight runs {rows['scipy']['wall_s']:.1f}s; solve trace/lower/compile "
-                  f"{s['solve_adaptive']['trace_s']:.1f}/{s['solve_adaptive']['lower_s']:.1f}/{s['solve_adaptive']['xla_compile_s']:.1f}s, "
-                  f"batch {s['batch']['trace_s']:.1f}/{s['batch']['lower_s']:.1f}/{s['batch']['xla_compile_s']:.1f}s", flush=True)
+            print(f"  round {r} {tree}: " + "; ".join(f"{k} {v['wall_s']:.1f}s" for k, v in rows.items() if "wall_s" in v), flush=True)
         out["rounds"].append(round_rows)
     return out
 
@@ -636,12 +646,15 @@ def write_markdown(path: Path, res: dict) -> None:
               "| round | tree | reproduce cold [s] (compiles) | reproduce warm [s] | run warm [s] | first simulate adaptive / robust [s] "
               "| sweep chunk cold [s] | SciPy eight runs [s] | solve trace / lower / XLA [s] | sweep chunk trace / lower / XLA [s] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
+        na = {"wall_s": float("nan"), "n_backend_compiles": "-", "trace_s": float("nan"), "lower_s": float("nan"),
+              "xla_compile_s": float("nan")}
         for i, rnd in enumerate(st["rounds"]):
             for tree, r in rnd.items():
-                s_, b_ = r["split"]["solve_adaptive"], r["split"]["batch"]
-                L.append(f"| {i} | `{tree}` | {r['reproduce_cold']['wall_s']:.1f} ({r['reproduce_cold']['n_backend_compiles']}) | "
-                         f"{r['reproduce_warm']['wall_s']:.1f} | {r['run_warm']['wall_s']:.1f} | {r['simulate_adaptive']['wall_s']:.1f} / "
-                         f"{r['simulate_robust']['wall_s']:.1f} | {r['sweep_first_chunk_cold']['wall_s']:.1f} | {r['scipy']['wall_s']:.1f} | "
+                g = lambda k: r.get(k, na)  # noqa: E731
+                s_, b_ = r.get("split", {}).get("solve_adaptive", na), r.get("split", {}).get("batch", na)
+                L.append(f"| {i} | `{tree}` | {g('reproduce_cold')['wall_s']:.1f} ({g('reproduce_cold').get('n_backend_compiles', '-')}) | "
+                         f"{g('reproduce_warm')['wall_s']:.1f} | {g('run_warm')['wall_s']:.1f} | {g('simulate_adaptive')['wall_s']:.1f} / "
+                         f"{g('simulate_robust')['wall_s']:.1f} | {g('sweep_first_chunk_cold')['wall_s']:.1f} | {g('scipy')['wall_s']:.1f} | "
                          f"{s_['trace_s']:.1f} / {s_['lower_s']:.1f} / {s_['xla_compile_s']:.1f} | "
                          f"{b_['trace_s']:.1f} / {b_['lower_s']:.1f} / {b_['xla_compile_s']:.1f} |")
         L.append("")
@@ -674,6 +687,7 @@ def main(argv=None):
     p.add_argument("--trees", default="", help="startup section: comma-separated source folders to measure side by side "
                    "(each first on PYTHONPATH; default: this checkout)")
     p.add_argument("--startup-rounds", type=int, default=2, help="startup section: rounds over the trees")
+    p.add_argument("--startup-rows", default=",".join(STARTUP_ROWS), help="startup section: the groups of rows to measure")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
     unknown = sorted(set(sections) - set(ALL_SECTIONS))
@@ -744,7 +758,7 @@ def main(argv=None):
     if "startup" in sections:
         print("startup:", flush=True)
         res["startup"] = bench_startup(args.trees.split(",") if args.trees else [str(ROOT)], 1 if args.quick else args.startup_rounds,
-                                       args.quick)
+                                       args.quick, args.startup_rows.split(","))
         save()
     print(f"wrote {out / 'benchmark.json'} and {out / 'benchmark.md'}")
 
