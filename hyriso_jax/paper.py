@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .batch import share_programs
 from .builtin_robots import configs_dir
 from .config import ConfigError, load_run
 from .plotting import save_error_figure, save_pose_grid
@@ -170,14 +169,11 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
     """Run the eight paper runs, write their outputs, the paper-style figures, ``results.json``
     and ``results.md`` into ``out``.  Every config is validated before anything runs.
 
-    The runs of one reference and controller differ only by a force (0 or F) or a subtask (weight
-    0 or 1), so they run one after the other on one compiled program each (four programs;
-    :func:`~hyriso_jax.batch.share_programs`): the undisturbed runs with the force switched off,
-    the runs without the subtask with its weight 0, which agrees with their own programs to
-    rounding (see there).
+    Every run runs on its own program, so the results equal ``execute`` of each config to the
+    last bit (:func:`~hyriso_jax.batch.share_programs` would run them on four programs, but
+    agrees only to rounding: see there).
     ``programs``: a :class:`~hyriso_jax.programs.ProgramCache` for the traced programs."""
     runs = load_paper_runs(config_dir, quick)  # raises before any output is written
-    shared = share_programs(runs)  # four programs for the eight runs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -187,7 +183,7 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(runs), desc="paper runs", unit="run")
-    for name, rc in shared.items():
+    for name, rc in runs.items():
         res = execute(rc, programs=programs)
         save_run(out / name, res, rc.scenario)
         metrics[name] = res.metrics

@@ -1,5 +1,5 @@
-"""The paper's eight runs on four programs (``hyriso_jax.batch.share_programs``, used by
-``hyriso reproduce``): the switched-off copies, the grouping, the compile count of
+"""The paper's eight runs on four programs (``hyriso_jax.batch.share_programs``; ``hyriso reproduce``
+keeps one program per run): the switched-off copies, the grouping, the compile count of
 ``reproduce --quick`` and its results against the per-run solves of the configs as written."""
 
 import jax
@@ -96,12 +96,11 @@ def _max_rel(a, b):
 
 
 @pytest.mark.slow
-def test_reproduce_quick_compiles_four_programs_equal_to_the_per_run_solves(runs, tmp_path, monkeypatch):
-    """``reproduce --quick`` compiles at most four closed-loop programs (counted with JAX's compile
-    events; fewer if this process compiled some already).  The runs that have the force or the
-    subtask run on their own program: bitwise their per-run solves.  The others run with the force
-    or the subtask switched off: their per-run solves to rounding, as the adaptive step-size
-    control (and on the robust law the implicit solver) amplifies it."""
+def test_reproduce_quick_compiles_each_run_once_equal_to_the_per_run_solves(runs, tmp_path, monkeypatch):
+    """``reproduce --quick`` compiles at most one closed-loop program per run (counted with JAX's
+    compile events; fewer if this process compiled some already), and its results are the per-run
+    solves of the configs to the last bit (it does not use ``share_programs``, which agrees only to
+    rounding)."""
     monkeypatch.setenv("HYRISO_CACHE_DIR", "off")
     compiled = []
 
@@ -114,11 +113,11 @@ def test_reproduce_quick_compiles_four_programs_equal_to_the_per_run_solves(runs
         reproduce(tmp_path, quick=True, config_dir=CONFIGS, progress=False)
     finally:
         jax.monitoring.unregister_event_duration_listener(on_duration)
-    assert 1 <= len(compiled) <= 4, compiled
+    assert 1 <= len(compiled) <= len(RUN_NAMES), compiled
     written = json.loads((tmp_path / "results.json").read_text())
     for name in RUN_NAMES:
         own = execute(runs[name])
-        tol = 0.0 if name.endswith(("disturbed", "subtask")) else (1e-7 if "robust" in name else 1e-10)
+        tol = 0.0
         with np.load(tmp_path / name / "trajectory.npz") as z:
             for k in ARRAYS:
                 assert _max_rel(getattr(own.trajectory, k), z[k]) <= tol, (name, k, _max_rel(getattr(own.trajectory, k), z[k]))
