@@ -214,7 +214,7 @@ def _tsit5_solve(solver, w, jump=None, rtol=1e-8, dt0=None, y0=None, t1=10.0):
     """The forced oscillator, time-scaled by w; with ``jump`` its forcing switches sign there."""
     # the closed loop's step-size control (a PI controller for Adams)
     ctrl = diffrax.ConstantStepSize() if dt0 is not None else step_size_controller(
-        SolverConfig(rtol=rtol, atol=rtol * 1e-2), solver, jump)
+        SolverConfig(rtol=rtol, atol=max(rtol * 1e-2, 1e-13)), solver, jump)
     y0 = _Y0 if y0 is None else y0
     t0, t1 = (jnp.asarray(v, y0["q"].dtype) for v in (0.0, t1))  # float32 state: float32 times
 
