@@ -15,9 +15,9 @@ Sections:
            run` warm, a first `simulate`, the first chunk of the default sweep cold, trace/lower/XLA
            compile of one solve and of a sweep chunk, and LSODA on the eight paper runs; for one or
            more source trees side by side (`--trees`).
-  tuning — one gradient step of the tuning objective (configs/tuning/circle_adaptive.toml) against
-           one forward evaluation of the same batch, and the peak memory (RSS) of each, each in
-           a fresh process; for several adjoint checkpoint budgets.
+  tuning — the gradient of the tuning objective (configs/tuning/circle_adaptive.toml and
+           circle_robust.toml) by forward and by reverse mode against the objective's value on the
+           same batch, and the peak memory (RSS) of each, each in a fresh process.
 
 Usage:
   python experiments/benchmark.py --out benchmarks            # model + solvers + batch (long)
@@ -546,45 +546,94 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np, equinox as eqx, jax.numpy as jnp
 from hyriso_jax import tune as T
 from hyriso_jax.config import load_tune
-mode, B, horizon, ck, path = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5]
+from hyriso_jax.gains import GainSpec
+mode, B, horizon, ck, path, shape = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6]
 cfg = load_tune(path)
 p = eqx.tree_at(lambda q: q.nominal.t1, cfg.problem, jnp.asarray(horizon))
-p = dataclasses.replace(p, solver=dataclasses.replace(p.solver, checkpoints=None if ck == "none" else int(ck)))
+p = dataclasses.replace(p, solver=dataclasses.replace(p.solver, checkpoints=None if ck == "none" else int(ck)),
+                        gradient="forward" if mode == "value" else mode)
+if shape != "config":  # every tuned gain as one number ("scalar") or per entry where it can be ("diagonal")
+    specs = tuple(dataclasses.replace(g, shape=shape if shape in T.TUNABLE[g.name] else "scalar") for g in p.specs)
+    p = dataclasses.replace(p, specs=specs)
 z = T.initial_z(p.specs, p.nominal)
+n_scalars = int(sum(np.size(v) for v in z.values()))
 idx = np.arange(B)
-f = (lambda: T.batch_loss(z, p, idx)) if mode == "forward" else (lambda: T.loss_and_grad(z, p, idx))
+f = (lambda: T.batch_loss(z, p, idx)) if mode == "value" else (lambda: T.loss_and_grad(z, p, idx))
 t0 = time.perf_counter(); out = jax.block_until_ready(f()); first = time.perf_counter() - t0
 times = []
 for _ in range(2):
     t0 = time.perf_counter(); out = jax.block_until_ready(f()); times.append(time.perf_counter() - t0)
-loss = out[0] if mode == "forward" else out[0][0]
-per = out[1][1] if mode == "forward" else out[0][1][1]
-print(json.dumps({"mode": mode, "compile_plus_first_s": first, "wall_s": min(times), "loss": float(loss),
+loss = out[0] if mode == "value" else out[0][0]
+per = out[1][1] if mode == "value" else out[0][1][1]
+grad = None if mode == "value" else {k: np.asarray(v).reshape(-1).tolist() for k, v in out[1].items()}
+print(json.dumps({"mode": mode, "n_scalars": n_scalars, "compile_plus_first_s": first, "wall_s": min(times), "loss": float(loss),
                   "mean_steps": float(np.mean(per["n_steps"])), "max_steps": int(np.max(per["n_steps"])),
-                  "peak_rss_mb": peak_rss_mb()}))
+                  "peak_rss_mb": peak_rss_mb(), "grad": grad}))
 """
 
 
-def bench_tuning(B: int, horizon: float, checkpoints: list[str]) -> list[dict]:
-    """Forward evaluation vs gradient of the tuning objective, each in a new process (peak RSS)."""
-    path = str(ROOT / "configs" / "tuning" / "circle_adaptive.toml")
+TUNING_CONFIGS = ("circle_adaptive", "circle_robust")
+
+
+def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFIGS, modes=("value", "forward", "reverse"),
+                 shapes=("config",), checkpoints="none") -> list[dict]:
+    """The value of the tuning objective against its gradient (forward and reverse mode) on the
+    same batch, each in a new process (compile + first call, the faster of two more calls, peak
+    RSS); ``shapes`` other than "config" re-shape every tuned gain (e.g. "diagonal": more scalars,
+    to find the forward/reverse crossover).  ``horizon`` None: the config's own."""
     rows = []
-    fwd = None
-    for mode, ck in [("forward", "none")] + [("gradient", c) for c in checkpoints]:
-        res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(horizon), ck, path],
-                             capture_output=True, text=True, check=True)
-        row = json.loads(res.stdout.strip().splitlines()[-1])
-        row.update(B=B, horizon_s=horizon, checkpoints=ck)
-        if mode == "forward":
-            fwd = row
-        else:
-            row["ratio_to_forward"] = row["wall_s"] / fwd["wall_s"]
-            row["loss_matches_forward"] = abs(row["loss"] - fwd["loss"]) <= 1e-12 * abs(fwd["loss"])
-        rows.append(row)
-        print(f"  {mode:8s} checkpoints {ck:>6s}: {row['wall_s']:.2f}s (first {row['compile_plus_first_s']:.1f}s), "
-              f"peak RSS {row['peak_rss_mb']:.0f} MB" + (f", {row['ratio_to_forward']:.2f}x forward" if mode != "forward" else ""),
-              flush=True)
+    for name in configs:
+        path = str(ROOT / "configs" / "tuning" / f"{name}.toml")
+        h = horizon if horizon is not None else float(hconfig.load_tune(path).problem.nominal.t1)
+        for B in batches:
+            for shape in shapes:
+                value = None
+                for mode in modes:
+                    res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(h), checkpoints, path, shape],
+                                         capture_output=True, text=True)
+                    if res.returncode != 0:
+                        print(f"  {name} B {B} {mode}: failed\n{res.stderr[-2000:]}", flush=True)
+                        continue
+                    row = json.loads(res.stdout.strip().splitlines()[-1])
+                    row.update(config=name, B=B, horizon_s=h, checkpoints=checkpoints, shape=shape)
+                    if mode == "value":
+                        value = row
+                    elif value is not None:
+                        row["ratio_to_value"] = row["wall_s"] / value["wall_s"]
+                        row["rss_ratio_to_value"] = row["peak_rss_mb"] / value["peak_rss_mb"]
+                    rows.append(row)
+                    print(f"  {name:16s} B {B:3d} {shape:8s} {mode:8s} ({row['n_scalars']:2d} scalars): {row['wall_s']:.2f}s "
+                          f"(first {row['compile_plus_first_s']:.1f}s), peak RSS {row['peak_rss_mb']:.0f} MB"
+                          + (f", {row['ratio_to_value']:.2f}x value" if "ratio_to_value" in row else ""), flush=True)
+                fwd = next((r for r in rows[::-1] if r["config"] == name and r["B"] == B and r["shape"] == shape and r["mode"] == "forward"), None)
+                rev = next((r for r in rows[::-1] if r["config"] == name and r["B"] == B and r["shape"] == shape and r["mode"] == "reverse"), None)
+                if fwd and rev and fwd["grad"] and rev["grad"]:
+                    a = np.concatenate([np.asarray(v) for v in fwd["grad"].values()])
+                    b = np.concatenate([np.asarray(rev["grad"][k]) for k in fwd["grad"]])
+                    fwd["max_rel_difference_to_reverse"] = float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
     return rows
+
+
+def bench_tune_cli(name: str = "circle_adaptive", steps: int | None = None) -> dict:
+    """``hyriso tune configs/tuning/NAME.toml`` end to end in a new process (held-out evaluation
+    included; no compilation cache), from an empty output folder."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "hyriso_jax.cli", "tune", str(ROOT / "configs" / "tuning" / f"{name}.toml"),
+               "--out", str(Path(tmp) / "out"), "--no-progress", *(["--steps", str(steps)] if steps else [])]
+        env = dict(os.environ, HYRISO_CACHE_DIR="off")
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        wall = time.perf_counter() - t0
+        summary = json.loads((Path(tmp) / "out" / "summary.json").read_text()) if res.returncode == 0 else {}
+    row = {"mode": "cli", "config": name, "steps": summary.get("steps", steps), "wall_s": wall, "returncode": res.returncode,
+           "gradient": summary.get("gradient"), "initial_loss": summary.get("initial_loss"), "best_loss": summary.get("best_loss"),
+           "tuning_wall_s": summary.get("tuning_wall_s"),
+           "held_out": {k: summary.get("evaluation", {}).get(k) for k in ("initial_loss", "tuned_loss")}}
+    print(f"  hyriso tune {name}: {wall:.1f} s end to end ({row['steps']} steps, {row['gradient']} mode), "
+          f"loss {row['initial_loss']} -> {row['best_loss']}", flush=True)
+    return row
 
 
 def write_markdown(path: Path, res: dict) -> None:
@@ -619,14 +668,29 @@ def write_markdown(path: Path, res: dict) -> None:
                   f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
             L.append("")
     if "tuning" in res:
-        L += ["## Tuning: gradient step vs forward evaluation (configs/tuning/circle_adaptive.toml)", "",
-              "Each row in a new process; peak RSS of that process. Gradient: reverse mode through diffeqsolve "
-              "(RecursiveCheckpointAdjoint; `none` = diffrax's default O(log max_steps) checkpoints).", "",
-              "| mode | B | horizon [s] | checkpoints | wall [s] | × forward | compile+first [s] | mean/max steps | peak RSS [MB] |",
-              "|---|---|---|---|---|---|---|---|---|"]
-        L += [f"| {r['mode']} | {r['B']} | {r['horizon_s']:g} | {r['checkpoints']} | {r['wall_s']:.2f} | "
-              f"{r.get('ratio_to_forward', 1.0):.2f} | {r['compile_plus_first_s']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | "
-              f"{r['peak_rss_mb']:.0f} |" for r in res["tuning"]]
+        L += ["## Tuning: the objective's gradient against its value (configs/tuning/)", "",
+              "Each row in a new process; peak RSS of that process. value: `batch_loss` on the loop's own solver; "
+              "forward: forward-mode sensitivities (`jax.jacfwd` through `diffrax.ForwardMode`, same solver); reverse: "
+              "`RecursiveCheckpointAdjoint` on diffrax's Tsit5 for the library's (`checkpoints` none = diffrax's default).", "",
+              "| config | B | horizon [s] | gains | scalars | mode | wall [s] | × value | compile+first [s] | mean/max steps | "
+              "peak RSS [MB] | × value RSS | forward vs reverse |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in [r for r in res["tuning"] if r["mode"] != "cli"]:
+            diff = r.get("max_rel_difference_to_reverse")
+            L.append(f"| {r.get('config', 'circle_adaptive')} | {r['B']} | {r['horizon_s']:g} | {r.get('shape', 'config')} | "
+                     f"{r.get('n_scalars', '')} | {r['mode']} | {r['wall_s']:.2f} | {r.get('ratio_to_value', r.get('ratio_to_forward', 1.0)):.2f} | "
+                     f"{r['compile_plus_first_s']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['peak_rss_mb']:.0f} | "
+                     f"{r.get('rss_ratio_to_value', 1.0):.2f} | {'' if diff is None else f'{diff:.1e}'} |")
+        L.append("")
+    cli_rows = [r for r in res.get("tuning", []) if r["mode"] == "cli"]
+    if cli_rows:
+        L += ["### `hyriso tune` end to end (new process, no compilation cache, held-out evaluation included)", "",
+              "| config | steps | gradient | wall [s] | of it tuning [s] | training loss | held-out loss |", "|---|---|---|---|---|---|---|"]
+        for r in cli_rows:
+            h = r.get("held_out") or {}
+            L.append(f"| {r['config']} | {r['steps']} | {r['gradient']} | {r['wall_s']:.1f} | {r.get('tuning_wall_s') or float('nan'):.1f} | "
+                     f"{r['initial_loss']:.4g} → {r['best_loss']:.4g} | {h.get('initial_loss') or float('nan'):.4g} → "
+                     f"{h.get('tuned_loss') or float('nan'):.4g} |")
         L.append("")
     if "compile_cache" in res:
         c = res["compile_cache"]
@@ -683,7 +747,12 @@ def main(argv=None):
     p.add_argument("--scipy-samples", type=int, default=2)
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
     p.add_argument("--batch-repeat", type=int, default=2, help="timed calls per batch size; the fastest counts")
-    p.add_argument("--tuning-batch", type=int, default=64, help="B of the tuning section")
+    p.add_argument("--tuning-batches", default="16,64", help="B of the tuning section")
+    p.add_argument("--tuning-configs", default=",".join(TUNING_CONFIGS), help="tuning section: configs/tuning/ names")
+    p.add_argument("--tune-cli", default="circle_adaptive", help="tuning section: `hyriso tune` end to end for these "
+                   "configs/tuning/ names ('' for none)")
+    p.add_argument("--tuning-shapes", default="config", help="tuning section: 'config' (the configs' gain shapes) and/or "
+                   "'diagonal' (per-entry gains: more tuned scalars, for the forward/reverse crossover)")
     p.add_argument("--trees", default="", help="startup section: comma-separated source folders to measure side by side "
                    "(each first on PYTHONPATH; default: this checkout)")
     p.add_argument("--startup-rounds", type=int, default=2, help="startup section: rounds over the trees")
@@ -748,9 +817,12 @@ def main(argv=None):
                     1 if args.quick else args.batch_repeat)
     if "tuning" in sections:
         print("tuning:", flush=True)
-        res["tuning"] = bench_tuning(2 if args.quick else args.tuning_batch, 1.0 if args.quick else min(horizon, 24.0),
-                                     ["none", "4096"] if not args.quick else ["none"])
+        res["tuning"] = bench_tuning([2] if args.quick else parse(args.tuning_batches), 1.0 if args.quick else None,
+                                     args.tuning_configs.split(","), shapes=args.tuning_shapes.split(","))
         save()
+        if args.tune_cli and not args.quick:
+            res["tuning"] += [bench_tune_cli(n) for n in args.tune_cli.split(",")]
+            save()
     if "compile_cache" in sections:
         print("compile cache:", flush=True)
         res["compile_cache"] = bench_compile_cache(horizon)

@@ -24,6 +24,7 @@ from .batch import LAYOUTS
 from .builtin_robots import CONFIG_KINDS, configs_dir
 from .controllers import AdaptiveController, ExactController, NominalController, RobustController
 from .disturbances import ENTRIES, StepForce
+from .objective import GRADIENT_MODES
 from .parameters import theta
 from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, make_robot
 from .runner import RunConfig, with_horizon
@@ -32,7 +33,7 @@ from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
 from .subtasks import JointLimits, ObstacleAvoidance
 from .sweep import MAX_SAMPLES, SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
-from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, make_objective, make_problem
+from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, TuningScenario, make_objective, make_problem
 from .uncertainty import UncertaintyError, make_uncertainty
 
 
@@ -577,12 +578,13 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
 # ---------------------------------------------------------------------------------------------
 
 _TUNE_KEYS = {"name", "description", "run", "horizon", "samples", "seed", "eval_samples", "eval_seed", "gains",
-              "objective", "optimizer", "solver", "uncertainty"}
+              "objective", "optimizer", "solver", "uncertainty", "weight", "scenarios"}
+_SCENARIO_KEYS = {"name", "run", "horizon", "samples", "seed", "weight", "objective"}
 _GAIN_KEYS = {"shape", "low", "high"}
-_OBJ_KEYS = {"transient", "w_error", "w_effort", "w_collision", "margin", "w_failure"}
+_OBJ_KEYS = {"transient", "w_error", "w_effort", "w_collision", "margin", "w_failure", "w_boundary"}
 _OPT_KEYS = {"steps", "learning_rate", "schedule", "warmup", "clip", "patience", "min_delta", "checkpoint_every",
              "max_bad_steps"}
-_TUNE_SOLVER_KEYS = {"solver", "max_steps", "checkpoints"}
+_TUNE_SOLVER_KEYS = {"solver", "max_steps", "checkpoints", "gradient"}
 MAX_OPTIMIZER_STEPS = 100_000_000  # (steps, patience, ...): more is a typo
 
 
@@ -627,6 +629,9 @@ def load_tune(path: str | Path):
         optimizer = OptimizerConfig(**opt)
         sol = dict(data.get("solver", {}))
         _check_keys(f"{src}: solver", sol, _TUNE_SOLVER_KEYS)
+        gradient = sol.pop("gradient", "auto")
+        if not isinstance(gradient, str) or gradient not in GRADIENT_MODES:
+            raise ConfigError(f"{src}: solver.gradient: unknown {gradient!r}; allowed: {list(GRADIENT_MODES)}")
         if "solver" in sol:
             if sol["solver"] not in SOLVERS:
                 raise ConfigError(f"{src}: solver.solver: unknown {sol['solver']!r}; allowed: {list(SOLVERS)}")
@@ -642,14 +647,67 @@ def load_tune(path: str | Path):
         for k, v in (("seed", seed), ("eval_seed", eval_seed)):
             if v >= 2**32:
                 raise ConfigError(f"{src}: {k}: must be below 2**32, got {v}")
-        problem = make_problem(run.scenario, model, objective, specs, seed, solver)
+        problem = make_problem(run.scenario, model, objective, specs, seed, solver, gradient)
+        weight = _weight(f"{src}: weight", data.get("weight", 1.0))
+        scenarios = _tune_scenarios(src, path, data, run_path, obj, unc, specs, seed, sol, gradient)
     except (TuneError, ValueError, TypeError) as exc:
         if isinstance(exc, ConfigError):
             raise
         raise ConfigError(f"{src}: {exc}") from None
     return TuneConfig(name=data.get("name", path.stem), problem=problem, optimizer=optimizer, samples=samples,
                       eval_samples=eval_samples, eval_seed=eval_seed, run_path=str(run_path), horizon=horizon,
-                      raw=data, source=src, uncertainty_raw=unc)
+                      raw=data, source=src, uncertainty_raw=unc, weight=weight, scenarios=scenarios)
+
+
+def _weight(where: str, v) -> float:
+    v = _number(where, v)
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"{where}: expected a finite number > 0, got {v}")
+    return float(v)
+
+
+def _tune_scenarios(src, path, data, run_path, obj, unc, specs, seed, sol, gradient):
+    """The ``[[scenarios]]`` of a tuning job: further runs tuned with the same gains, each with its
+    own horizon, samples, seed, weight and objective overrides (over the job's ``[objective]``);
+    the job's ``[uncertainty]`` and ``[solver]`` apply to each (on its run's solver settings)."""
+    entries = data.get("scenarios", [])
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise ConfigError(f"{src}: scenarios: expected an array of tables ([[scenarios]])")
+    names = {Path(run_path).stem}
+    out = []
+    for k, e in enumerate(entries):
+        where = f"{src}: scenarios[{k}]"
+        _check_keys(where, e, _SCENARIO_KEYS, {"run"})
+        rp = path.parent / e["run"] if (path.parent / e["run"]).is_file() else Path(e["run"])
+        run = load_run(rp)
+        name = e.get("name", rp.stem)
+        if not isinstance(name, str) or not name.isidentifier() or name in names:
+            raise ConfigError(f"{where}.name: {name!r} must be a unique identifier (the names so far: {sorted(names)})")
+        names.add(name)
+        horizon = None
+        if "horizon" in e:
+            horizon = _number(f"{where}.horizon", e["horizon"])
+            if not (horizon > 0 and math.isfinite(horizon)):
+                raise ConfigError(f"{where}.horizon: expected a finite number > 0, got {horizon}")
+            run = with_horizon(run, horizon)
+        over = e.get("objective", {})
+        if not isinstance(over, dict):
+            raise ConfigError(f"{where}.objective: expected a table of objective weights")
+        _check_keys(f"{where}.objective", over, _OBJ_KEYS)
+        merged = {**obj, **over}
+        objective = make_objective(**{kk: _number(f"{where}.objective.{kk}", v) for kk, v in merged.items()})
+        solver = dataclasses.replace(run.solver, **sol)
+        model = uncertainty_from_dict(unc, run.scenario.plant, f"{where}: uncertainty")
+        samples = _int(f"{where}.samples", e.get("samples", 16), 1, MAX_SAMPLES)
+        sseed = _int(f"{where}.seed", e.get("seed", seed), 0)
+        if sseed >= 2**32:
+            raise ConfigError(f"{where}.seed: must be below 2**32, got {sseed}")
+        try:
+            problem = make_problem(run.scenario, model, objective, specs, sseed, solver, gradient)
+        except (TuneError, ValueError) as exc:
+            raise ConfigError(f"{where} ({rp.name}): {exc}") from None
+        out.append(TuningScenario(name, problem, samples, _weight(f"{where}.weight", e.get("weight", 1.0)), str(rp), horizon))
+    return tuple(out)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -92,10 +92,24 @@ def _batch(rec) -> str:
 
 
 def _tuning(rec) -> str:
-    rows = [[r["mode"], r["B"], r["horizon_s"], r["checkpoints"], r["compile_plus_first_s"], r["wall_s"],
-             r.get("ratio_to_forward"), r["peak_rss_mb"], r.get("loss_matches_forward")] for r in rec["tuning"]]
-    return _table(["mode", "B", "horizon [s]", "checkpoints", "compile + first [s]", "wall [s]", "× forward",
-                   "peak RSS [MB]", "loss equals forward"], rows)
+    rows = [r for r in rec["tuning"] if r.get("mode") != "cli"]
+    if rows and "ratio_to_value" not in rows[0] and "n_scalars" not in rows[0]:  # records before forward mode
+        return _table(["mode", "B", "horizon [s]", "checkpoints", "compile + first [s]", "wall [s]", "× forward",
+                       "peak RSS [MB]", "loss equals forward"],
+                      [[r["mode"], r["B"], r["horizon_s"], r["checkpoints"], r["compile_plus_first_s"], r["wall_s"],
+                        r.get("ratio_to_forward"), r["peak_rss_mb"], r.get("loss_matches_forward")] for r in rows])
+    out = _table(["config", "B", "gains", "scalars", "mode", "compile + first [s]", "wall [s]", "× value", "peak RSS [MB]",
+                  "× value RSS", "forward vs reverse"],
+                 [[r["config"], r["B"], r["shape"], r["n_scalars"], r["mode"], r["compile_plus_first_s"], r["wall_s"],
+                   r.get("ratio_to_value"), r["peak_rss_mb"], r.get("rss_ratio_to_value"),
+                   r.get("max_rel_difference_to_reverse")] for r in rows])
+    cli = [r for r in rec["tuning"] if r.get("mode") == "cli"]
+    if cli:
+        out += "\n\n`hyriso tune` end to end (new process, no compilation cache, held-out evaluation included):\n\n" + _table(
+            ["config", "steps", "gradient", "wall [s]", "of it tuning [s]", "initial loss", "best loss"],
+            [[r["config"], r["steps"], r["gradient"], r["wall_s"], r.get("tuning_wall_s"), r.get("initial_loss"),
+              r.get("best_loss")] for r in cli])
+    return out
 
 
 def _compile_cache(rec) -> str:
@@ -110,7 +124,7 @@ def _compile_cache(rec) -> str:
 _SECTIONS = {"model": ("Model (the paper's 2R2S robot)", _model),
              "solvers": ("Solvers on the closed loop (circle, one trajectory)", _solvers),
              "batch": ("Batches (the paper's circle, ±20 % plants)", _batch),
-             "tuning": ("Tuning: one gradient step against one forward evaluation", _tuning),
+             "tuning": ("Tuning: the gradient against the objective's value", _tuning),
              "compile_cache": ("Start-up: compilation cache and program cache", _compile_cache)}
 
 
