@@ -18,10 +18,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# The robust controller is tuned on the circle's transient only, and not under the disturbance
-# (which starts at 8 s): on horizons of 8 s and more the reverse-mode gradient through the stiff
-# explicit solve blows up (see configs/tuning/circle_robust.toml and the README).
-JOBS = ("circle_adaptive", "circle_adaptive_disturbed", "circle_robust", "lines_adaptive_subtask")
+# The shipped tuning jobs (configs/tuning/): the robust one on its own implicit solver with
+# forward-mode gradients, and one job over three scenarios at once.
+JOBS = ("circle_adaptive", "circle_adaptive_disturbed", "circle_robust", "lines_adaptive_subtask", "multi_task_adaptive")
 
 
 def _fmt(x, spec=".4g"):

@@ -124,9 +124,27 @@ def train_step(z, opt_state, problem: TuningProblem, indices, optimizer, n_devic
 # --- the tuning loop ----------------------------------------------------------------------------
 
 
+@dataclasses.dataclass(frozen=True)
+class TuningScenario:
+    """A further scenario of a multi-scenario job (``[[scenarios]]``): its own run (plant, task,
+    disturbance, subtasks), objective and plants, the same tuned gains.  The job's loss is
+    ``weight × mean loss`` summed over its scenarios."""
+
+    name: str
+    problem: TuningProblem
+    samples: int
+    weight: float
+    run_path: str
+    horizon: float | None = None
+
+
 @dataclasses.dataclass
 class TuneConfig:
-    """A validated tuning job (``load_tune`` builds it from TOML)."""
+    """A validated tuning job (``load_tune`` builds it from TOML).
+
+    The job's own run (``problem``, ``samples``, ``run_path``, ``horizon``) is its first scenario,
+    of weight ``weight``; ``scenarios`` are further ones (:class:`TuningScenario`), tuned with the
+    same gains for the weighted sum of their losses."""
 
     name: str
     problem: TuningProblem
@@ -139,21 +157,65 @@ class TuneConfig:
     raw: dict
     source: str = "<tune>"
     uncertainty_raw: dict = dataclasses.field(default_factory=dict)
+    weight: float = 1.0
+    scenarios: tuple[TuningScenario, ...] = ()
+
+    @property
+    def label(self) -> str:
+        """The name of the job's own scenario (its run file's name)."""
+        return Path(self.run_path).stem
+
+    def tasks(self) -> list[TuningScenario]:
+        """Every scenario of the job, its own first."""
+        own = TuningScenario(self.label, self.problem, self.samples, self.weight, self.run_path, self.horizon)
+        return [own, *self.scenarios]
+
+    def for_scenario(self, task: TuningScenario) -> TuneConfig:
+        """The single-scenario job of one of this job's scenarios (for its evaluation and gain file)."""
+        return dataclasses.replace(self, name=f"{self.name}_{task.name}", problem=task.problem, samples=task.samples,
+                                   run_path=task.run_path, horizon=task.horizon, weight=1.0, scenarios=())
 
 
-def _fingerprint(cfg: TuneConfig) -> str:
-    arrays, static = eqx.partition(cfg.problem, eqx.is_array)
-    h = hashlib.sha256(repr(static).encode())
+def _hash_problem(h, problem) -> None:
+    arrays, static = eqx.partition(problem, eqx.is_array)
+    h.update(repr(static).encode())
     for leaf in jax.tree.leaves(arrays):
         a = np.asarray(leaf)
         h.update(str((a.dtype, a.shape)).encode() + a.tobytes())
+
+
+def _fingerprint(cfg: TuneConfig) -> str:
+    h = hashlib.sha256()
+    _hash_problem(h, cfg.problem)
     h.update(repr((cfg.optimizer, cfg.samples)).encode())
+    if cfg.scenarios or cfg.weight != 1.0:
+        h.update(repr(cfg.weight).encode())
+        for t in cfg.scenarios:
+            h.update(repr((t.name, t.samples, t.weight)).encode())
+            _hash_problem(h, t.problem)
     return h.hexdigest()
 
 
-def _row(step, loss, mean, gnorm, z, specs) -> dict[str, Any]:
+def job_loss_and_grad(z, cfg: TuneConfig, n_devices: int | None = None):
+    """``(loss, mean terms, {scenario: loss}, ∂loss/∂z)`` of the whole job: Σ weight × mean loss
+    over its scenarios (:meth:`TuneConfig.tasks`), each scenario's loss and gradient one
+    compiled call (:func:`loss_and_grad`)."""
+    loss, mean, per, grad = 0.0, None, {}, None
+    for t in cfg.tasks():
+        (l_t, (m_t, _)), g_t = loss_and_grad(z, t.problem, np.arange(t.samples), n_devices)
+        w = t.weight
+        per[t.name] = l_t
+        loss = loss + w * l_t
+        mean = {k: w * v for k, v in m_t.items()} if mean is None else {k: mean[k] + w * m_t[k] for k in mean}
+        grad = jax.tree.map(lambda g: w * g, g_t) if grad is None else jax.tree.map(lambda a, b: a + w * b, grad, g_t)
+    return loss, mean, per, grad
+
+
+def _row(step, loss, mean, gnorm, z, specs, per=None) -> dict[str, Any]:
     row: dict[str, Any] = {"step": step, "loss": float(loss)}
     row.update({k: float(mean[k]) for k in LOSS_TERMS})
+    if per is not None and len(per) > 1:
+        row.update({f"loss_{name}": float(v) for name, v in per.items()})
     row["grad_norm"] = float(gnorm)
     for name, v in gain_values(z, specs).items():
         v = np.asarray(v).reshape(-1)
@@ -229,17 +291,23 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
             if stop_after is not None and new >= stop_after:
                 return {"complete": False, "step": meta["step"]}
             z_before = z
-            z, opt_state, loss, mean, gnorm = train_step(z, opt_state, problem, train_idx, optimizer)
+            if cfg.scenarios or cfg.weight != 1.0:
+                loss, mean, per, g = job_loss_and_grad(z, cfg)
+                z, opt_state, gnorm = _apply_update(g, opt_state, z, optimizer)
+            else:
+                z, opt_state, loss, mean, gnorm = train_step(z, opt_state, problem, train_idx, optimizer)
+                per = None
             loss = float(loss)
-            row = _row(meta["step"], loss, mean, gnorm, z_before, specs)  # the loss of the gains before the step
+            row = _row(meta["step"], loss, mean, gnorm, z_before, specs, per)  # the loss of the gains before the step
             meta["history"].append(row)
             if math.isfinite(loss) and loss < meta["best_loss"] * (1.0 - opt_cfg.min_delta):
                 meta["best_loss"], meta["best_step"] = loss, meta["step"]
                 state["best_z"] = z_before
             meta["step"] += 1
             new += 1
-            if bar is not None:
-                bar.set_postfix(loss=f"{loss:.4g}")
+            if bar is not None:  # the loss and its nonzero terms
+                terms = {k: f"{row[k]:.3g}" for k in LOSS_TERMS if row[k] != 0.0}
+                bar.set_postfix(loss=f"{loss:.4g}", **terms)
                 bar.update(1)
             if meta["step"] % opt_cfg.checkpoint_every == 0:
                 state.update(z=z, opt_state=opt_state)
@@ -256,7 +324,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     atomic_write_text(timing_path, json.dumps({"wall_s": prev + wall}))
     best_z = state["best_z"]
     summary: dict[str, Any] = {
-        "name": cfg.name, "steps": meta["step"], "stopped_early": stopped_early or meta["step"] < opt_cfg.steps,
+        "name": cfg.name, "gradient": cfg.problem.gradient, "steps": meta["step"], "stopped_early": stopped_early or meta["step"] < opt_cfg.steps,
         "best_step": meta["best_step"], "best_loss": meta["best_loss"],
         "initial_loss": meta["history"][0]["loss"] if meta["history"] else math.nan,
         "initial_gains": _plain(gain_values(z0, specs)), "best_gains": _plain(gain_values(best_z, specs)),
@@ -264,7 +332,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
         "tuning_wall_s": prev + wall,
         "max_grad_norm": max((r["grad_norm"] for r in meta["history"]), default=math.nan),
     }
-    # the adjoint of a stiff explicit solve can be unstable on long horizons: say so loudly
+    # the derivative of a stiff explicit solve can be unstable on long horizons: say so loudly
     summary["gradient_suspect"] = bool(not summary["max_grad_norm"] < GRAD_NORM_WARNING)
     # the nominal plant's loss terms under the tuned gains (what `hyriso run best_gains.toml` gives)
     summary["nominal_terms"] = _nominal_terms(problem, best_z)
@@ -274,6 +342,18 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
         atomic_write_text(out / "initial_gains.toml", write_gains(cfg, problem.nominal, f"{cfg.name}_initial", summary))
     if evaluate:
         summary["evaluation"] = _evaluate(cfg, out, z0, best_z, progress)
+    if cfg.scenarios:  # each further scenario: its gain files and held-out evaluation in scenarios/<name>/
+        summary["scenarios"] = {}
+        for t in cfg.scenarios:
+            sub, one = out / "scenarios" / t.name, cfg.for_scenario(t)
+            sub.mkdir(parents=True, exist_ok=True)
+            if write_gains is not None:
+                atomic_write_text(sub / "best_gains.toml", write_gains(one, apply_gains(t.problem.nominal, best_z, specs),
+                                                                       f"{one.name}_tuned", summary))
+            res = {"weight": t.weight, "samples": t.samples, "nominal_terms": _nominal_terms(t.problem, best_z)}
+            if evaluate:
+                res["evaluation"] = _evaluate(one, sub, z0, best_z, progress)
+            summary["scenarios"][t.name] = res
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
     _write_report(out, cfg, summary, meta["history"])
     return summary
@@ -371,9 +451,11 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
              f"{summary['skipped_steps']} skipped (non-finite), {summary['tuning_wall_s']:.1f} s of compute; "
              f"training batch: {cfg.samples} samples of seed {int(cfg.problem.seed)}.", "",
              f"Training loss {summary['initial_loss']:.6g} → {summary['best_loss']:.6g} (best step {summary['best_step']}).", "",
-             *([f"**Warning:** the gradient norm reached {summary['max_grad_norm']:.3g}: the reverse-mode gradient "
-                "through the solve is probably unstable (a stiff loop under an explicit solver on a long horizon); "
-                "check it against finite differences or shorten the horizon.", ""] if summary["gradient_suspect"] else []),
+             f"Gradients by {cfg.problem.gradient} mode.", "",
+             *([f"**Warning:** the gradient norm reached {summary['max_grad_norm']:.3g}: the gradient through the solve "
+                "is probably unstable (a stiff loop under an explicit solver on a long horizon); check it against "
+                "finite differences, use the loop's implicit solver with forward mode, or shorten the horizon.", ""]
+               if summary["gradient_suspect"] else []),
              "| gain | initial | tuned |", "|---|---|---|"]
     for k in summary["initial_gains"]:
         lines.append(f"| {k} | {np.round(summary['initial_gains'][k], 6).tolist()} | {np.round(summary['best_gains'][k], 6).tolist()} |")
@@ -397,4 +479,18 @@ def _write_report(out: Path, cfg: TuneConfig, summary: dict, history: list[dict]
                   "The evaluation sweeps are in `evaluation/initial` and `evaluation/tuned`"
                   + (" (`hyriso sweep best_gains.toml --out DIR` repeats the tuned one)." if (out / "best_gains.toml").exists()
                      else ".")]
+    for name, res in summary.get("scenarios", {}).items():
+        ev = res.get("evaluation")
+        lines += ["", f"## Scenario {name} (weight {res['weight']:g}, {res['samples']} training samples)", ""]
+        if not ev:
+            continue
+        ev.pop("_ecdf", None)
+        lines += [f"Held out: {ev['eval_samples']} samples, seed {ev['eval_seed']}.", "",
+                  "| | loss | error term | failure rate | RMS error p50 | p95 |", "|---|---|---|---|---|---|"]
+        for label in ("initial", "tuned"):
+            t, sw = ev[f"{label}_terms"], ev[f"{label}_sweep"]
+            r = sw["rms_error"] or {"p50": math.nan, "p95": math.nan}
+            lines.append(f"| {label} | {ev[f'{label}_loss']:.5g} | {t['error']:.5g} | {sw['failure_rate']:.3g} | "
+                         f"{r['p50']:.4g} | {r['p95']:.4g} |")
+        lines += ["", f"The evaluation sweeps and `best_gains.toml` are in `scenarios/{name}/`."]
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
