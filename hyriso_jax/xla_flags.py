@@ -9,8 +9,9 @@ below a byte threshold (per iteration, by XLA's cost analysis) that is too low f
 loop by default, and within XLA's own limits on the number and size of the kernels it would
 merge.  :func:`enable_cpu_loop_kernels` lifts the byte threshold, so that XLA's limits decide:
 the solve of one trajectory (and of narrow vmapped batches) becomes one kernel, while wide
-vmapped batches exceed the limits and are compiled as before.  The results are the same either
-way (the same operations; only how XLA schedules them changes).
+vmapped batches exceed the limits and are compiled as before.  The operations are the same
+either way (only how XLA schedules them changes); the results agree to rounding, though not
+always to the last bit (see the docs' design decisions).
 
 **No import side effect.**  Like ``jax_enable_x64``, loop kernels are the caller's choice for
 its process: importing the library or calling any other library function changes no
