@@ -110,6 +110,7 @@ def pad_indices(indices, n_devices: int) -> tuple[np.ndarray, int]:
 
 
 def check_seed(seed) -> None:
+    """Refuse a seed that :func:`~hyriso_jax.uncertainty.sample_key` cannot take (a ``ValueError``)."""
     if isinstance(seed, bool) or not 0 <= int(seed) < 2**32:
         raise ValueError(f"seed: must be an integer in [0, 2**32), got {seed}")
 

@@ -1,4 +1,5 @@
-"""TOML → validated library objects.  The only module that reads configuration files.
+"""TOML → validated library objects: the schema and its validation (the files themselves are
+read by :mod:`hyriso_jax.toml_io`).  The only module that knows the configs' kind strings.
 
 Every error is a :class:`ConfigError` that names the file, the field and what is allowed, and is
 raised before anything is computed.
@@ -40,7 +41,7 @@ def packaged_config(path_or_name: str | Path) -> Path:
     """``path_or_name`` if it is a file; else the shipped config it names, so that the
     documented paths work from any folder with an installed wheel: ``configs/paper/circle_adaptive.toml``,
     ``paper/circle_adaptive.toml`` or ``paper/circle_adaptive`` all give
-    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: paper, robots, sweeps, tuning).
+    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: ``CONFIG_KINDS``: paper, robots, sweeps, tuning, fig1).
     Anything else is returned unchanged (and read_toml reports the missing file)."""
     path = Path(path_or_name)
     if path.is_file() or path.is_absolute():

@@ -51,6 +51,10 @@ VERDICTS = ("reproduced", "partly", "not reproduced")
 
 @dataclasses.dataclass(frozen=True)
 class Claim:
+    """One of the paper's claims judged on the runs: ``key`` (``"a"``, ``"b"``, ``"c"``), the
+    ``statement``, the ``verdict`` (reproduced / partly / not reproduced), the
+    ``evidence`` as text and each condition's outcome (None: not computed, no verdict of its own)."""
+
     key: str
     statement: str
     verdict: str
@@ -145,6 +149,9 @@ _TABLE_KEYS = ("rms_error", "rms_error_after_transient", "max_error_after_transi
 
 
 def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick: bool, wall_s: float) -> str:
+    """``results.md`` of a reproduction: the claims with their verdicts and evidence, one table row
+    per run (``metrics``: run name → its metrics) and the total wall time ``wall_s``; ``quick`` marks
+    a smoke run on shortened horizons."""
     lines = ["# Reproduction of the paper's Section V", ""]
     if quick:
         lines += ["**Quick mode** (shortened horizons: a smoke run, not the reproduction).", ""]

@@ -6,7 +6,7 @@ A :class:`Robot` is an ``equinox.Module`` whose array leaves are the numeric par
 body uses).  One compile therefore serves every parameter value, and a batch of robots is the
 same pytree with a leading axis on its leaves.
 
-Conventions (``shared/design/model_conventions.md``): links are numbered from the base; each link
+Conventions (the documentation's *Modelling conventions*, ``docs/conventions.md``): links are numbered from the base; each link
 has a revolute (one configuration variable) or fixed base joint; a soft link adds its bending
 angle θ; within a soft link with a revolute joint the joint angle comes first.
 

@@ -40,6 +40,10 @@ class RunConfig:
 
 @dataclasses.dataclass
 class RunResult:
+    """One executed run: its ``name``, the saved :class:`~hyriso_jax.simulation.Trajectory`, its
+    metrics (:func:`~hyriso_jax.metrics.run_metrics` and the whole-body clearance, as NumPy / Python
+    values, with ``status_name``, ``wall_s`` and the ``solver`` that ran) and the solver config."""
+
     name: str
     trajectory: Trajectory
     metrics: dict[str, Any]  # NumPy / Python values

@@ -149,6 +149,8 @@ def _chunk_path(out: Path, start: int, stop: int) -> Path:
 
 
 def chunk_plan(n: int, b: int) -> list[tuple[int, int]]:
+    """The chunks of a sweep of ``n`` samples in chunks of ``b``: ``(start, stop)`` index ranges,
+    the last one shorter if ``b`` does not divide ``n``."""
     return [(s, min(s + b, n)) for s in range(0, n, b)]
 
 

@@ -1,4 +1,6 @@
-"""Reading and writing TOML files: the only module that touches configuration files on disk.
+"""Reading and writing TOML files: the module through which the configuration layer touches
+files on disk (the built-in robots' package data is read by :mod:`hyriso_jax.builtin_robots`,
+at the model layer).
 
 :func:`read_toml` parses one file, :func:`read_run_toml` resolves a run config's ``base = …``
 chain, :func:`write_toml` writes a table with tomli-w.  Every error is a :class:`ConfigError`
@@ -20,6 +22,8 @@ class ConfigError(ValueError):
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
+    """The table of one TOML file; a :class:`ConfigError` naming the file if it is missing or
+    not valid TOML."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such file")

@@ -64,6 +64,13 @@ GRAD_NORM_WARNING = 1e6  # a larger gradient norm (w.r.t. the unconstrained gain
 
 @dataclasses.dataclass(frozen=True)
 class OptimizerConfig:
+    """The training loop's settings (:func:`make_optimizer`, :func:`run_tuning`): at most ``steps``
+    Adam steps on the ``schedule`` (``SCHEDULES``; ``warmup`` steps for the warm-up one) from
+    ``learning_rate``, gradients clipped to global norm ``clip``; stop early after ``patience``
+    steps without a relative improvement of ``min_delta``; a checkpoint every ``checkpoint_every``
+    steps; ``max_bad_steps`` consecutive non-finite gradients are skipped before giving up.  Every
+    field is validated here (a :class:`TuneError` naming it)."""
+
     steps: int = 100
     learning_rate: float = 0.05
     schedule: str = "cosine"
