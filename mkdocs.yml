@@ -106,4 +106,6 @@ nav:
       - hyriso_jax.config: api/config.md
       - hyriso_jax.toml_io: api/toml_io.md
       - hyriso_jax.runner: api/runner.md
+      - hyriso_jax.paper: api/paper.md
+      - hyriso_jax.study: api/study.md
       - hyriso_jax.xla_flags: api/xla_flags.md
