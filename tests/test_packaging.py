@@ -123,3 +123,22 @@ def test_shipped_configs_from_an_empty_folder(tmp_path, monkeypatch):
     tune = load_tune("configs/tuning/circle_adaptive.toml")
     assert Path(tune.run_path).resolve() == pkg / "paper" / "circle_adaptive.toml"
     assert load_robot("robots/RSRRSS").structure == hyriso_jax.rsrrss_robot().structure
+
+
+_LOADERS = {"paper": "load_run", "fig1": "load_run", "robots": "load_robot", "sweeps": "load_sweep",
+            "tuning": "load_tune"}
+
+
+@pytest.mark.parametrize("name", sorted(p.relative_to(PACKAGED).with_suffix("").as_posix()
+                                        for p in PACKAGED.glob("*/*.toml") if not p.name.startswith("_")))
+def test_every_shipped_config_loads_by_name_from_an_empty_folder(name, tmp_path, monkeypatch):
+    """Each shipped config (``_*.toml`` are bases, loaded through the configs that name them) loads
+    by its short name from a folder without configs/, so its base / run / robot paths resolve
+    inside the package.  Loading builds the objects and computes nothing."""
+    from hyriso_jax import config
+
+    assert set(_LOADERS) == set(CONFIG_KINDS)  # a new config kind needs its loader here
+    monkeypatch.chdir(tmp_path)
+    kind = name.split("/")[0]
+    kw = {"samples": 4, "chunk": 4} if kind == "sweeps" else {}
+    assert getattr(config, _LOADERS[kind])(name, **kw) is not None
