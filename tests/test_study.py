@@ -156,24 +156,29 @@ def test_claim_c_whole_body_condition():
     assert study.judge_c(off, part, 0.3)["not_computed"] == ["adaptive whole body clear of r with subtask"]
 
 
-def test_claim_c_on_a_committed_folder_from_before_the_whole_body_metric():
-    """The committed N = 1000 study's ±20 % line-segment sweeps hold no whole-body metric: they
-    load, the whole-body conditions are not computed, and the rest is the committed verdict."""
+def test_claim_c_whole_body_on_the_committed_study():
+    """The committed N = 1000 study's line-segment sweeps hold the whole-body metric: claim (c)
+    recomputed from their chunks equals the committed results (every condition computed), and
+    each whole-body fraction equals a plain count over the chunks: plants that solved and whose
+    least body-to-centre distance stayed at or beyond r."""
     from hyriso_jax.sweep import load_results
 
     base = ROOT / "benchmarks" / "reproduction_study_n1000"
     if not (base / "sweeps" / "pm20_lines_on" / "chunks").is_dir():
         pytest.skip("the committed study's sweep folders are not in this checkout")
-    t = {k: study.table_from_results(load_results(base / "sweeps" / f"pm20_lines_{k}"), ("adaptive", "robust"))
-         for k in ("off", "on")}
-    assert "body_collided" not in t["on"]["adaptive"]
-    c = study.judge_c(t["off"], t["on"], 0.3)
-    committed = json.loads((base / "results.json").read_text())["claims"]["pm20"][2]
-    assert c["verdict"] == committed["verdict"]
-    assert len(c["not_computed"]) == 2
-    assert set(committed.get("not_computed", c["not_computed"])) == set(c["not_computed"])
-    computed = {k: v for k, v in committed["conditions"].items() if k not in c["not_computed"]}
-    assert {k: v for k, v in c["conditions"].items() if k not in c["not_computed"]} == computed
+    claims = json.loads((base / "results.json").read_text())["claims"]
+    for cond in ("nominal", "pm20", "pm50"):
+        raw = {k: load_results(base / "sweeps" / f"{cond}_lines_{k}") for k in ("off", "on")}
+        t = {k: study.table_from_results(raw[k], ("adaptive", "robust")) for k in raw}
+        c = study.judge_c(t["off"], t["on"], 0.3)
+        committed = claims[cond][2]
+        assert c["not_computed"] == [] and c["verdict"] == committed["verdict"]
+        assert c["conditions"] == pytest.approx(committed["conditions"], rel=0, abs=0)
+        r = 0.3
+        for ctrl in ("adaptive", "robust"):
+            on = raw["on"]
+            count = np.mean((on[f"{ctrl}/status"] == 0) & (on[f"{ctrl}/min_body_distance"] >= r))
+            assert committed["conditions"][f"{ctrl} whole body clear of r with subtask"] == pytest.approx(count, abs=1e-12)
 
 
 @pytest.mark.parametrize("case", range(6))
