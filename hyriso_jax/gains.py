@@ -4,7 +4,9 @@ The tunable gains (any subset of Λ, K_s, Γ, ρ, ε of the controller and the s
 in an *unconstrained* pytree ``z`` (a dict of arrays): a gain without an upper bound is
 ``low + exp(z)`` (positive, scale-free steps), one with bounds ``[low, high]`` is
 ``low + (high − low)·sigmoid(z)``.  A controller gain is tunable wherever the controller,
-built-in or your own, has a field of that name.
+built-in or your own, has a floating-point array field of that name: the built-in names
+(``TUNABLE``) and any other such field of your own controller (a scalar, a vector tuned per entry
+or as one number, or a diagonal matrix tuned on its diagonal).
 """
 
 from __future__ import annotations
@@ -48,9 +50,9 @@ class GainSpec:
     high: float = math.inf
 
     def __post_init__(self):
-        if self.name not in TUNABLE:
-            raise TuneError(f"gains: unknown gain {self.name!r}; allowed: {list(TUNABLE)}")
-        shapes = TUNABLE[self.name]
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise TuneError(f"gains: {self.name!r} is not a field name; built-in gains: {list(TUNABLE)}")
+        shapes = TUNABLE.get(self.name, ("scalar", "diagonal"))  # another controller field: checked on the scenario
         if self.shape not in shapes:
             raise TuneError(f"gains.{self.name}.shape: unknown {self.shape!r}; allowed: {list(shapes)}")
         if not (math.isfinite(self.low) and self.low >= 0):
@@ -88,30 +90,31 @@ def _diag(m):
 
 
 def read_gain(sc: Scenario, name: str):
-    """The current value of gain ``name`` in a scenario (diagonals as vectors)."""
-    c = sc.controller
-    if name == "lam":
-        return _diag(c.lam)
-    if name == "gamma":
-        return _diag(c.gamma)
-    if name in ("ks", "rho", "eps"):
-        return getattr(c, name)
-    k = _subtask_index(sc, ObstacleAvoidance if name == "obstacle_weight" else JointLimits)
-    return sc.subtasks[k].weight
+    """The current value of gain ``name`` in a scenario: a subtask's weight, or the controller's
+    field (a square matrix by its diagonal)."""
+    if name in _SUBTASK_GAINS:
+        return sc.subtasks[_subtask_index(sc, _SUBTASK_GAINS[name])].weight
+    v = getattr(sc.controller, name)
+    return _diag(v) if v.ndim == 2 else v
 
 
 def write_gain(sc: Scenario, name: str, value) -> Scenario:
-    """A copy of ``sc`` with gain ``name`` set (a scalar broadcasts over a diagonal)."""
-    c = sc.controller
-    if name in ("lam", "gamma"):
-        m = getattr(c, name)
-        v = jnp.broadcast_to(value, m.shape[:1]).astype(m.dtype)
-        return eqx.tree_at(lambda s: getattr(s.controller, name), sc, jnp.diag(v))
-    if name in ("ks", "rho", "eps"):
-        old = getattr(c, name)
-        return eqx.tree_at(lambda s: getattr(s.controller, name), sc, jnp.broadcast_to(value, old.shape).astype(old.dtype))
-    k = _subtask_index(sc, ObstacleAvoidance if name == "obstacle_weight" else JointLimits)
-    return eqx.tree_at(lambda s: s.subtasks[k].weight, sc, jnp.asarray(value, sc.subtasks[k].weight.dtype))
+    """A copy of ``sc`` with gain ``name`` set (a scalar broadcasts over a vector or a diagonal)."""
+    if name in _SUBTASK_GAINS:
+        k = _subtask_index(sc, _SUBTASK_GAINS[name])
+        return eqx.tree_at(lambda s: s.subtasks[k].weight, sc, jnp.asarray(value, sc.subtasks[k].weight.dtype))
+    old = getattr(sc.controller, name)
+    if old.ndim == 2:
+        new = jnp.diag(jnp.broadcast_to(value, old.shape[:1]).astype(old.dtype))
+    else:
+        new = jnp.broadcast_to(value, old.shape).astype(old.dtype)
+    return eqx.tree_at(lambda s: getattr(s.controller, name), sc, new)
+
+
+def _controller_fields(ctrl) -> list[str]:
+    """The controller's fields that can be tuned: floating-point arrays of at most two dimensions."""
+    return [f.name for f in dataclasses.fields(ctrl)
+            if eqx.is_inexact_array(getattr(ctrl, f.name, None)) and getattr(ctrl, f.name).ndim <= 2]
 
 
 def check_specs(specs: tuple[GainSpec, ...], sc: Scenario) -> None:
@@ -121,18 +124,25 @@ def check_specs(specs: tuple[GainSpec, ...], sc: Scenario) -> None:
     names = [g.name for g in specs]
     if len(set(names)) != len(names):
         raise TuneError(f"gains: a gain is listed twice: {names}")
+    ctrl = sc.controller
+    fields = _controller_fields(ctrl)
     for g in specs:
-        if g.name not in _SUBTASK_GAINS and not hasattr(sc.controller, g.name):
-            raise TuneError(f"gains.{g.name}: the {type(sc.controller).__name__} has no {g.name}")
-        if g.name.endswith("_weight"):
-            cls = ObstacleAvoidance if g.name == "obstacle_weight" else JointLimits
+        if g.name not in _SUBTASK_GAINS and g.name not in TUNABLE and g.name not in fields:
+            raise TuneError(f"gains: unknown gain {g.name!r}; the {type(ctrl).__name__}'s tunable fields: {fields}, "
+                            f"subtask weights: {list(_SUBTASK_GAINS)}")
+        if g.name not in _SUBTASK_GAINS and g.name not in fields:
+            raise TuneError(f"gains.{g.name}: the {type(ctrl).__name__} has no {g.name}")
+        if g.name in _SUBTASK_GAINS:
+            cls = _SUBTASK_GAINS[g.name]
             if _subtask_index(sc, cls) is None:
                 sec = "obstacles" if cls is ObstacleAvoidance else "joint_limits"
                 raise TuneError(f"gains.{g.name}: the scenario has no such subtask (set [{sec}] subtask = true)")
-        if g.name in ("lam", "gamma"):
-            m = np.asarray(getattr(sc.controller, g.name))
-            if np.any(m != np.diag(np.diagonal(m))):
+        else:
+            m = np.asarray(getattr(ctrl, g.name))
+            if m.ndim == 2 and (m.shape[0] != m.shape[1] or np.any(m != np.diag(np.diagonal(m)))):
                 raise TuneError(f"gains.{g.name}: only a diagonal {g.name} can be tuned; the controller's is not diagonal")
+            if g.shape == "diagonal" and m.ndim == 0:
+                raise TuneError(f"gains.{g.name}.shape: the {type(ctrl).__name__}'s {g.name} is a scalar; use shape = 'scalar'")
         v = np.asarray(read_gain(sc, g.name))
         if g.shape == "scalar" and v.ndim == 1 and np.ptp(v) > 0:
             raise TuneError(f"gains.{g.name}.shape: 'scalar' needs equal diagonal entries, the controller has "

@@ -16,7 +16,7 @@ from hyriso_jax.batch import batch_metrics  # noqa: E402
 from hyriso_jax.controllers import reference_signals  # noqa: E402
 from hyriso_jax.runner import RunConfig  # noqa: E402
 from hyriso_jax.sweep import SweepConfig, load_results, run_sweep  # noqa: E402
-from hyriso_jax.tune import GainSpec, batch_loss, initial_z, loss_and_grad, make_objective, make_problem  # noqa: E402
+from hyriso_jax.tune import GainSpec, TuneError, batch_loss, initial_z, loss_and_grad, make_objective, make_problem  # noqa: E402
 from hyriso_jax.uncertainty import make_uncertainty, sample_key  # noqa: E402
 
 Q0 = np.array([-np.pi / 16, -np.pi / 6, np.pi / 5, np.pi / 3])
@@ -152,17 +152,25 @@ def test_user_classes_in_a_two_chunk_resumable_sweep(tmp_path):
 
 
 def test_user_controller_gains_tune_by_gradient():
+    """The PD law's own field kp (not one of the built-in gain names) tunes, by forward mode
+    (one scalar), with the gradient of central differences; a field it lacks is refused."""
     sc = _scenario()
-    problem = make_problem(sc, _model(sc), make_objective(), [GainSpec("ks", low=0.1)], 0,
+    problem = make_problem(sc, _model(sc), make_objective(), [GainSpec("kp", low=0.1)], 0,
                            hj.SolverConfig(max_steps=4096))
+    assert problem.gradient == "forward"
     z = initial_z(problem.specs, sc)
+    assert float(z["kp"]) == pytest.approx(np.log(5.0 - 0.1))
     (loss, _), g = loss_and_grad(z, problem, np.arange(2), n_devices=1)
     h = 1e-5
-    up = batch_loss({"ks": z["ks"] + h}, problem, np.arange(2), n_devices=1)[0]
-    down = batch_loss({"ks": z["ks"] - h}, problem, np.arange(2), n_devices=1)[0]
+    up = batch_loss({"kp": z["kp"] + h}, problem, np.arange(2), n_devices=1)[0]
+    down = batch_loss({"kp": z["kp"] - h}, problem, np.arange(2), n_devices=1)[0]
     fd = (float(up) - float(down)) / (2 * h)
-    assert np.isfinite(float(loss))
-    assert float(g["ks"]) == pytest.approx(fd, rel=1e-4, abs=1e-10)
+    assert np.isfinite(float(loss)) and abs(fd) > 1e-8
+    assert float(g["kp"]) == pytest.approx(fd, rel=1e-4, abs=1e-10)
+    with pytest.raises(TuneError, match=r"unknown gain 'kd'; the TaskPD's tunable fields: \['lam', 'kp', 'ks'"):
+        make_problem(sc, _model(sc), make_objective(), [GainSpec("kd")], 0, hj.SolverConfig(max_steps=4096))
+    with pytest.raises(TuneError, match=r"gains.kp.shape: the TaskPD's kp is a scalar"):
+        make_problem(sc, _model(sc), make_objective(), [GainSpec("kp", shape="diagonal")], 0, hj.SolverConfig())
 
 
 def test_any_diffrax_solver_and_step_size_controller():
