@@ -1,5 +1,6 @@
 """The ``hyriso`` command line (hyriso_jax.cli.main) and the paper layer (hyriso_jax.paper):
-``run`` outputs, errors before any output, the claim verdicts, and ``reproduce --quick`` (slow)."""
+``run`` outputs, errors before any output, the claim verdicts (``reproduce --quick`` end to end is
+in test_paper_batch.py)."""
 
 import jax
 
@@ -13,7 +14,7 @@ import pytest  # noqa: E402
 
 from hyriso_jax import cli  # noqa: E402
 from hyriso_jax.metrics import SCALAR_METRICS  # noqa: E402
-from hyriso_jax.paper import RUN_NAMES, VERDICTS, judge_claims, reproduce  # noqa: E402
+from hyriso_jax.paper import RUN_NAMES, VERDICTS, judge_claims  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
 # the disturbed adaptive circle: an adaptive run (so its controller state Θ̂ is saved) whose compile is shared with
@@ -220,36 +221,4 @@ def test_claims_evidence_quotes_numbers():
     assert all(c.verdict in VERDICTS for c in claims)
 
 
-# --- reproduce --quick (end to end) ----------------------------------------------------------------------
-
-
-@pytest.mark.slow
-def test_reproduce_quick_writes_everything(tmp_path):
-    out = tmp_path / "results"
-    res = reproduce(out, quick=True, progress=False)
-    results = json.loads((out / "results.json").read_text())
-    assert set(results) == set(RUN_NAMES)
-    for name in RUN_NAMES:
-        for k in SCALAR_METRICS:
-            assert k in results[name], (name, k)
-        assert results[name]["status_name"] == "success", name
-        for f in ("summary.json", "trajectory.npz", "pose.png", "error.png"):
-            assert (out / name / f).is_file(), (name, f)
-    for f in ("fig2_circle_poses.png", "fig3_circle_errors.png", "fig4_lines_poses.png", "fig5_lines_errors.png"):
-        assert (out / f).read_bytes()[:8] == PNG_MAGIC, f
-    md = (out / "results.md").read_text()
-    assert "Quick mode" in md
-    for name in RUN_NAMES:
-        assert f"| {name} |" in md
-    # the written verdicts are judge_claims applied to the written metrics
-    claims = json.loads((out / "claims.json").read_text())
-    again = judge_claims({n: {k: (float(v) if v in ("inf", "-inf", "nan") else v) for k, v in m.items()}
-                          for n, m in results.items()})
-    assert [c["verdict"] for c in claims] == [c.verdict for c in again] == [c.verdict for c in res["claims"]]
-    for c in again:
-        assert f"**{c.verdict}**" in md
-    # quick horizons: circle 10 s (after the 8 s force onset), lines 8 s
-    with np.load(out / "circle_robust_disturbed" / "trajectory.npz") as z:
-        assert z["t"][-1] == pytest.approx(10.0)
-    with np.load(out / "lines_adaptive" / "trajectory.npz") as z:
-        assert z["t"][-1] == pytest.approx(8.0)
+# reproduce --quick end to end: tests/test_paper_batch.py (one run of it checks the numbers and the files)

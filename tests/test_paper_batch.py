@@ -1,6 +1,7 @@
 """The paper's eight runs on four programs (``hyriso_jax.batch.share_programs``; ``hyriso reproduce``
-keeps one program per run): the switched-off copies, the grouping, the compile count of
-``reproduce --quick`` and its results against the per-run solves of the configs as written."""
+keeps one program per run): the switched-off copies, the grouping, and ``reproduce --quick`` end to
+end (the one test that runs it): its compile count, its results against the per-run solves of the
+configs as written, every file it writes and its verdicts."""
 
 import jax
 
@@ -16,7 +17,8 @@ import pytest  # noqa: E402
 
 from hyriso_jax.batch import program_count, share_programs  # noqa: E402
 from hyriso_jax.disturbances import ForceFunction  # noqa: E402
-from hyriso_jax.paper import RUN_NAMES, load_paper_runs, reproduce  # noqa: E402
+from hyriso_jax.metrics import SCALAR_METRICS  # noqa: E402
+from hyriso_jax.paper import RUN_NAMES, judge_claims, load_paper_runs, reproduce  # noqa: E402
 from hyriso_jax.runner import RunConfig, execute  # noqa: E402
 from hyriso_jax.simulation import jump_times  # noqa: E402
 from hyriso_jax.subtasks import JointCentring, JointLimits, ObstacleAvoidance, null_space_velocity  # noqa: E402
@@ -24,6 +26,7 @@ from hyriso_jax.subtasks import JointCentring, JointLimits, ObstacleAvoidance, n
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 ARRAYS = ("q", "qd", "x", "xd", "e", "p", "s", "sigma_min")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +113,7 @@ def test_reproduce_quick_compiles_each_run_once_equal_to_the_per_run_solves(runs
 
     jax.monitoring.register_event_duration_secs_listener(on_duration)
     try:
-        reproduce(tmp_path, quick=True, config_dir=CONFIGS, progress=False)
+        res = reproduce(tmp_path, quick=True, config_dir=CONFIGS, progress=False)
     finally:
         jax.monitoring.unregister_event_duration_listener(on_duration)
     assert 1 <= len(compiled) <= len(RUN_NAMES), compiled
@@ -123,3 +126,34 @@ def test_reproduce_quick_compiles_each_run_once_equal_to_the_per_run_solves(runs
                 assert _max_rel(getattr(own.trajectory, k), z[k]) <= tol, (name, k, _max_rel(getattr(own.trajectory, k), z[k]))
         for k in ("rms_error", "rms_error_after_transient", "final_error", "effort", "n_steps"):
             assert abs(written[name][k] - own.metrics[k]) <= tol * abs(own.metrics[k]), (name, k)
+    _check_written(tmp_path, res)
+
+
+def _check_written(out, res):
+    """Every file ``reproduce --quick`` promises, and verdicts that are ``judge_claims`` of the
+    written metrics."""
+    results = json.loads((out / "results.json").read_text())
+    assert set(results) == set(RUN_NAMES)
+    for name in RUN_NAMES:
+        for k in SCALAR_METRICS:
+            assert k in results[name], (name, k)
+        assert results[name]["status_name"] == "success", name
+        for f in ("summary.json", "trajectory.npz", "pose.png", "error.png"):
+            assert (out / name / f).is_file(), (name, f)
+    for f in ("fig2_circle_poses.png", "fig3_circle_errors.png", "fig4_lines_poses.png", "fig5_lines_errors.png"):
+        assert (out / f).read_bytes()[:8] == PNG_MAGIC, f
+    md = (out / "results.md").read_text()
+    assert "Quick mode" in md
+    for name in RUN_NAMES:
+        assert f"| {name} |" in md
+    claims = json.loads((out / "claims.json").read_text())
+    again = judge_claims({n: {k: (float(v) if v in ("inf", "-inf", "nan") else v) for k, v in m.items()}
+                          for n, m in results.items()})
+    assert [c["verdict"] for c in claims] == [c.verdict for c in again] == [c.verdict for c in res["claims"]]
+    for c in again:
+        assert f"**{c.verdict}**" in md
+    # quick horizons: circle 10 s (after the 8 s force onset), lines 8 s
+    with np.load(out / "circle_robust_disturbed" / "trajectory.npz") as z:
+        assert z["t"][-1] == pytest.approx(10.0)
+    with np.load(out / "lines_adaptive" / "trajectory.npz") as z:
+        assert z["t"][-1] == pytest.approx(8.0)
