@@ -576,11 +576,13 @@ TUNING_CONFIGS = ("circle_adaptive", "circle_robust")
 
 
 def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFIGS, modes=("value", "forward", "reverse"),
-                 shapes=("config",), checkpoints="none") -> list[dict]:
+                 shapes=("config",), checkpoints="none", timeout: float = 1800.0, on_row=None) -> list[dict]:
     """The value of the tuning objective against its gradient (forward and reverse mode) on the
     same batch, each in a new process (compile + first call, the faster of two more calls, peak
     RSS); ``shapes`` other than "config" re-shape every tuned gain (e.g. "diagonal": more scalars,
-    to find the forward/reverse crossover).  ``horizon`` None: the config's own."""
+    to find the forward/reverse crossover).  ``horizon`` None: the config's own.  A child that runs
+    longer than ``timeout`` seconds is stopped and recorded as timed out; ``on_row(rows)`` is
+    called after every row (to save partial results)."""
     rows = []
     for name in configs:
         path = str(ROOT / "configs" / "tuning" / f"{name}.toml")
@@ -589,8 +591,16 @@ def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFI
             for shape in shapes:
                 value = None
                 for mode in modes:
-                    res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(h), checkpoints, path, shape],
-                                         capture_output=True, text=True)
+                    try:
+                        res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(h), checkpoints, path, shape],
+                                             capture_output=True, text=True, timeout=timeout)
+                    except subprocess.TimeoutExpired:
+                        rows.append({"mode": mode, "config": name, "B": B, "horizon_s": h, "checkpoints": checkpoints,
+                                     "shape": shape, "timed_out_after_s": timeout})
+                        print(f"  {name} B {B} {mode}: stopped after {timeout:.0f} s", flush=True)
+                        if on_row:
+                            on_row(rows)
+                        continue
                     if res.returncode != 0:
                         print(f"  {name} B {B} {mode}: failed\n{res.stderr[-2000:]}", flush=True)
                         continue
@@ -602,12 +612,14 @@ def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFI
                         row["ratio_to_value"] = row["wall_s"] / value["wall_s"]
                         row["rss_ratio_to_value"] = row["peak_rss_mb"] / value["peak_rss_mb"]
                     rows.append(row)
+                    if on_row:
+                        on_row(rows)
                     print(f"  {name:16s} B {B:3d} {shape:8s} {mode:8s} ({row['n_scalars']:2d} scalars): {row['wall_s']:.2f}s "
                           f"(first {row['compile_plus_first_s']:.1f}s), peak RSS {row['peak_rss_mb']:.0f} MB"
                           + (f", {row['ratio_to_value']:.2f}x value" if "ratio_to_value" in row else ""), flush=True)
                 fwd = next((r for r in rows[::-1] if r["config"] == name and r["B"] == B and r["shape"] == shape and r["mode"] == "forward"), None)
                 rev = next((r for r in rows[::-1] if r["config"] == name and r["B"] == B and r["shape"] == shape and r["mode"] == "reverse"), None)
-                if fwd and rev and fwd["grad"] and rev["grad"]:
+                if fwd and rev and fwd.get("grad") and rev.get("grad"):
                     a = np.concatenate([np.asarray(v) for v in fwd["grad"].values()])
                     b = np.concatenate([np.asarray(rev["grad"][k]) for k in fwd["grad"]])
                     fwd["max_rel_difference_to_reverse"] = float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
@@ -676,6 +688,10 @@ def write_markdown(path: Path, res: dict) -> None:
               "peak RSS [MB] | × value RSS | forward vs reverse |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in [r for r in res["tuning"] if r["mode"] != "cli"]:
+            if "timed_out_after_s" in r:
+                L.append(f"| {r['config']} | {r['B']} | {r['horizon_s']:g} | {r['shape']} | | {r['mode']} | "
+                         f"stopped after {r['timed_out_after_s']:.0f} s | | | | | | |")
+                continue
             diff = r.get("max_rel_difference_to_reverse")
             L.append(f"| {r.get('config', 'circle_adaptive')} | {r['B']} | {r['horizon_s']:g} | {r.get('shape', 'config')} | "
                      f"{r.get('n_scalars', '')} | {r['mode']} | {r['wall_s']:.2f} | {r.get('ratio_to_value', r.get('ratio_to_forward', 1.0)):.2f} | "
@@ -749,6 +765,7 @@ def main(argv=None):
     p.add_argument("--batch-repeat", type=int, default=2, help="timed calls per batch size; the fastest counts")
     p.add_argument("--tuning-batches", default="16,64", help="B of the tuning section")
     p.add_argument("--tuning-configs", default=",".join(TUNING_CONFIGS), help="tuning section: configs/tuning/ names")
+    p.add_argument("--tuning-timeout", type=float, default=1800.0, help="tuning section: seconds per child before it is stopped")
     p.add_argument("--tune-cli", default="circle_adaptive", help="tuning section: `hyriso tune` end to end for these "
                    "configs/tuning/ names ('' for none)")
     p.add_argument("--tuning-shapes", default="config", help="tuning section: 'config' (the configs' gain shapes) and/or "
@@ -817,8 +834,13 @@ def main(argv=None):
                     1 if args.quick else args.batch_repeat)
     if "tuning" in sections:
         print("tuning:", flush=True)
+        def save_tuning(rows):
+            res["tuning"] = rows
+            save()
+
         res["tuning"] = bench_tuning([2] if args.quick else parse(args.tuning_batches), 1.0 if args.quick else None,
-                                     args.tuning_configs.split(","), shapes=args.tuning_shapes.split(","))
+                                     args.tuning_configs.split(","), shapes=args.tuning_shapes.split(","),
+                                     timeout=args.tuning_timeout, on_row=save_tuning)
         save()
         if args.tune_cli and not args.quick:
             res["tuning"] += [bench_tune_cli(n) for n in args.tune_cli.split(",")]

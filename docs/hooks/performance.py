@@ -92,7 +92,7 @@ def _batch(rec) -> str:
 
 
 def _tuning(rec) -> str:
-    rows = [r for r in rec["tuning"] if r.get("mode") != "cli"]
+    rows = [r for r in rec["tuning"] if r.get("mode") != "cli" and "timed_out_after_s" not in r]
     if rows and "ratio_to_value" not in rows[0] and "n_scalars" not in rows[0]:  # records before forward mode
         return _table(["mode", "B", "horizon [s]", "checkpoints", "compile + first [s]", "wall [s]", "× forward",
                        "peak RSS [MB]", "loss equals forward"],
@@ -103,6 +103,10 @@ def _tuning(rec) -> str:
                  [[r["config"], r["B"], r["shape"], r["n_scalars"], r["mode"], r["compile_plus_first_s"], r["wall_s"],
                    r.get("ratio_to_value"), r["peak_rss_mb"], r.get("rss_ratio_to_value"),
                    r.get("max_rel_difference_to_reverse")] for r in rows])
+    stopped = [r for r in rec["tuning"] if "timed_out_after_s" in r]
+    if stopped:
+        out += "\n\nStopped: " + "; ".join(f"{r['config']} B = {r['B']} {r['mode']} after {r['timed_out_after_s']:.0f} s"
+                                          for r in stopped) + "."
     cli = [r for r in rec["tuning"] if r.get("mode") == "cli"]
     if cli:
         out += "\n\n`hyriso tune` end to end (new process, no compilation cache, held-out evaluation included):\n\n" + _table(
