@@ -597,14 +597,7 @@ def load_tune(path: str | Path):
     data = read_toml(path)
     src = str(path)
     _check_keys(src, data, _TUNE_KEYS, {"run", "gains"})
-    run_path = path.parent / data["run"] if (path.parent / data["run"]).is_file() else Path(data["run"])
-    run = load_run(run_path)
-    horizon = None
-    if "horizon" in data:
-        horizon = _number(f"{src}: horizon", data["horizon"])
-        if not (horizon > 0 and math.isfinite(horizon)):
-            raise ConfigError(f"{src}: horizon: expected a finite number > 0, got {horizon}")
-        run = with_horizon(run, horizon)
+    run_path, run, horizon = _tune_run(path, data, f"{src}: ")
     for sec in ("gains", "objective", "optimizer", "solver", "uncertainty"):
         if sec in data and not isinstance(data[sec], dict):
             raise ConfigError(f"{src}: [{sec}] must be a table")
@@ -660,6 +653,20 @@ def load_tune(path: str | Path):
                       raw=data, source=src, uncertainty_raw=unc, weight=weight, scenarios=scenarios)
 
 
+def _tune_run(path: Path, table: Mapping[str, Any], where: str):
+    """``(run path, run config, horizon or None)`` of a tuning job's ``run`` (relative to the job's
+    file, then to the working directory) with its ``horizon`` override."""
+    run_path = path.parent / table["run"] if (path.parent / table["run"]).is_file() else Path(table["run"])
+    run = load_run(run_path)
+    horizon = None
+    if "horizon" in table:
+        horizon = _number(f"{where}horizon", table["horizon"])
+        if not (horizon > 0 and math.isfinite(horizon)):
+            raise ConfigError(f"{where}horizon: expected a finite number > 0, got {horizon}")
+        run = with_horizon(run, horizon)
+    return run_path, run, horizon
+
+
 def _weight(where: str, v) -> float:
     v = _number(where, v)
     if not (math.isfinite(v) and v > 0):
@@ -679,18 +686,11 @@ def _tune_scenarios(src, path, data, run_path, obj, unc, specs, seed, sol, gradi
     for k, e in enumerate(entries):
         where = f"{src}: scenarios[{k}]"
         _check_keys(where, e, _SCENARIO_KEYS, {"run"})
-        rp = path.parent / e["run"] if (path.parent / e["run"]).is_file() else Path(e["run"])
-        run = load_run(rp)
+        rp, run, horizon = _tune_run(path, e, f"{where}.")
         name = e.get("name", rp.stem)
         if not isinstance(name, str) or not name.isidentifier() or name in names:
             raise ConfigError(f"{where}.name: {name!r} must be a unique identifier (the names so far: {sorted(names)})")
         names.add(name)
-        horizon = None
-        if "horizon" in e:
-            horizon = _number(f"{where}.horizon", e["horizon"])
-            if not (horizon > 0 and math.isfinite(horizon)):
-                raise ConfigError(f"{where}.horizon: expected a finite number > 0, got {horizon}")
-            run = with_horizon(run, horizon)
         over = e.get("objective", {})
         if not isinstance(over, dict):
             raise ConfigError(f"{where}.objective: expected a table of objective weights")
