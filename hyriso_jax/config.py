@@ -25,7 +25,6 @@ from .batch import LAYOUTS
 from .builtin_robots import CONFIG_KINDS, configs_dir
 from .controllers import AdaptiveController, ExactController, NominalController, RobustController
 from .disturbances import ENTRIES, StepForce
-from .objective import GRADIENT_MODES
 from .parameters import theta
 from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, make_robot
 from .runner import RunConfig, with_horizon
@@ -623,9 +622,7 @@ def load_tune(path: str | Path):
         optimizer = OptimizerConfig(**opt)
         sol = dict(data.get("solver", {}))
         _check_keys(f"{src}: solver", sol, _TUNE_SOLVER_KEYS)
-        gradient = sol.pop("gradient", "auto")
-        if not isinstance(gradient, str) or gradient not in GRADIENT_MODES:
-            raise ConfigError(f"{src}: solver.gradient: unknown {gradient!r}; allowed: {list(GRADIENT_MODES)}")
+        gradient = sol.pop("gradient", "auto")  # checked by make_problem (objective.resolve_gradient)
         if "solver" in sol:
             if sol["solver"] not in SOLVERS:
                 raise ConfigError(f"{src}: solver.solver: unknown {sol['solver']!r}; allowed: {list(SOLVERS)}")

@@ -168,6 +168,11 @@ class TuneConfig:
     scenarios: tuple[TuningScenario, ...] = ()
 
     @property
+    def multi(self) -> bool:
+        """Whether the job is more than its own run at weight 1 (a multi-scenario loss)."""
+        return bool(self.scenarios) or self.weight != 1.0
+
+    @property
     def label(self) -> str:
         """The name of the job's own scenario (its run file's name)."""
         return Path(self.run_path).stem
@@ -195,7 +200,7 @@ def _fingerprint(cfg: TuneConfig) -> str:
     h = hashlib.sha256()
     _hash_problem(h, cfg.problem)
     h.update(repr((cfg.optimizer, cfg.samples)).encode())
-    if cfg.scenarios or cfg.weight != 1.0:
+    if cfg.multi:
         h.update(repr(cfg.weight).encode())
         for t in cfg.scenarios:
             h.update(repr((t.name, t.samples, t.weight)).encode())
@@ -298,7 +303,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
             if stop_after is not None and new >= stop_after:
                 return {"complete": False, "step": meta["step"]}
             z_before = z
-            if cfg.scenarios or cfg.weight != 1.0:
+            if cfg.multi:
                 loss, mean, per, g = job_loss_and_grad(z, cfg)
                 z, opt_state, gnorm = _apply_update(g, opt_state, z, optimizer)
             else:
