@@ -30,7 +30,7 @@ from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, m
 from .runner import RunConfig, with_horizon
 from .simulation import Scenario, SolverConfig
 from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
-from .subtasks import JointLimits, ObstacleAvoidance
+from .subtasks import JointCentring, JointLimits, ObstacleAvoidance
 from .sweep import MAX_SAMPLES, SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
 from .tune import GainSpec, OptimizerConfig, TuneConfig, TuneError, TuningScenario, make_objective, make_problem
@@ -41,7 +41,7 @@ def packaged_config(path_or_name: str | Path) -> Path:
     """``path_or_name`` if it is a file; else the shipped config it names, so that the
     documented paths work from any folder with an installed wheel: ``configs/paper/circle_adaptive.toml``,
     ``paper/circle_adaptive.toml`` or ``paper/circle_adaptive`` all give
-    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: ``CONFIG_KINDS``: paper, robots, sweeps, tuning, fig1).
+    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: ``CONFIG_KINDS``: paper, robots, sweeps, tuning, fig1, extended).
     Anything else is returned unchanged (and read_toml reports the missing file)."""
     path = Path(path_or_name)
     if path.is_file() or path.is_absolute():
@@ -106,11 +106,12 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "<robot>") -> Robot:
 
 
 def load_robot(path_or_name: str | Path) -> Robot:
-    """A robot from a TOML file, or a built-in by name (one of ``BUILTIN_ROBOTS``)."""
+    """A robot from a TOML file, or a built-in by name (one of ``BUILTIN_ROBOTS``).  A robot file
+    may name a ``base = "other.toml"`` (relative to it) and override its keys, as run configs do."""
     if isinstance(path_or_name, str) and path_or_name in BUILTIN_ROBOTS:
         return builtin_robot(path_or_name)
     path = packaged_config(path_or_name)
-    return robot_from_dict(read_toml(path), str(path))
+    return robot_from_dict(read_run_toml(path), str(path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,7 +176,7 @@ def _positive(where: str, x):
 
 
 _RUN_KEYS = {"name", "description", "robot", "horizon", "q0", "qd0", "reference", "controller", "disturbance",
-             "obstacles", "joint_limits", "solver", "sweep"}  # [sweep]: used by load_sweep only
+             "obstacles", "joint_limits", "joint_centring", "solver", "sweep"}  # [sweep]: used by load_sweep only
 _REF_KEYS = {"circle": {"kind", "center", "radii", "omega", "phase"},
              "waypoints": {"kind", "times", "points"},
              "setpoint": {"kind", "point"},
@@ -190,7 +191,7 @@ def _resolve_robot(spec, base_dir: Path, where: str):
         return builtin_robot(spec)
     for cand in (base_dir / spec, Path(spec)):
         if cand.is_file():
-            return robot_from_dict(read_toml(cand), str(cand))
+            return robot_from_dict(read_run_toml(cand), str(cand))
     raise ConfigError(f"{where}: {spec!r} is neither a built-in robot ({sorted(BUILTIN_ROBOTS)}) nor a robot TOML file")
 
 
@@ -456,6 +457,15 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
             raise ConfigError(f"{w}.subtask: expected true or false")
         if d.get("subtask", False):
             subtasks.append(limits)
+    if "joint_centring" in data:  # only ever a subtask: it monitors nothing
+        d = data["joint_centring"]
+        w = f"{src}: joint_centring"
+        _check_keys(w, d, {"weight", "center"}, {"weight"})
+        weight = _finite(f"{w}.weight", _number(f"{w}.weight", d["weight"]))
+        if weight < 0:
+            raise ConfigError(f"{w}.weight: must be >= 0 (0: ψ = 0), got {weight}")
+        center = _finite(f"{w}.center", _vector(f"{w}.center", d["center"], n)) if "center" in d else q0
+        subtasks.append(_build(w, JointCentring, center, weight))
 
     solver = solver_from_dict(data.get("solver", {}), f"{src}: solver")
 

@@ -42,7 +42,8 @@ def _deep_merge(base: dict, over: dict) -> dict:
 
 
 def read_run_toml(path: str | Path) -> dict[str, Any]:
-    """Read a run config, resolving ``base = "other.toml"`` (relative to the file) by deep merge."""
+    """Read a run config (or a robot file), resolving ``base = "other.toml"`` (relative to the
+    file) by deep merge: tables merge key by key, anything else (arrays included) is replaced."""
     path = Path(path)
     data = read_toml(path)
     seen = {path.resolve()}

@@ -143,6 +143,11 @@ LINES_CASES = [
     ("[joint_limits]\nq_min = [-1.0, -1.0, -1.0, -1.0]\nq_max = [1.0, 1.0, 1.0, 1.0]\nweight = inf", "joint_limits.weight"),
     ("[joint_limits]\nq_min = [-1.0, -1.0, -1.0, -1.0]\nq_max = [1.0, 1.0, 1.0, 1.0]\nsoftening = nan",
      "joint_limits.softening"),
+    ("[joint_centring]\nweight = nan", "joint_centring.weight"),
+    ("[joint_centring]\nweight = -1.0", "joint_centring.weight"),
+    ("[joint_centring]\nweight = 1.0\ncenter = [0.0, 0.0, inf, 0.0]", "joint_centring.center"),
+    ("[joint_centring]\nweight = 1.0\ncenter = [0.0, 0.0, 0.0]", "joint_centring.center"),
+    ("[joint_centring]\ncenter = [0.0, 0.0, 0.0, 0.0]", "joint_centring"),
 ]
 
 

@@ -111,7 +111,7 @@ def test_documented_keys_equal_the_schema(cfg, tag, attr):
 
 def test_every_key_table_is_checked():
     checked = {"robot", "links", "run", "controller", "solver", "sweep", "uncertainty", "tune", "gains", "objective",
-               "optimizer", "tune.solver", "disturbance", "obstacles", "obstacles.points", "joint_limits", "run.sweep",
+               "optimizer", "tune.solver", "disturbance", "obstacles", "obstacles.points", "joint_limits", "joint_centring", "run.sweep",
                "uncertainty.q0", "uncertainty.disturbance", "uncertainty.obstacles", "scenarios"}
     checked |= {f"reference.{k}" for k in ("circle", "waypoints", "setpoint", "paper_circle", "paper_lines")}
     assert {name for kind, name in TABLES if kind == "keys"} == checked
@@ -135,6 +135,7 @@ _RUN = {"robot": "paper_2R2S", "horizon": 1.0, "q0": [0.1, 0.2, 0.3, 0.4],
     ("disturbance", {"kind": "step", "force": [1.0, 0.0]}),
     ("obstacles", {"centers": [[0.5, 1.5]], "r": 0.3, "R": 0.7, "points": [{"link": 3, "sigma": 0.0}]}),
     ("joint_limits", {"q_min": [-1.0] * 4, "q_max": [1.0] * 4}),
+    ("joint_centring", {"weight": 1.0}),
 ])
 def test_run_subtables_equal_what_the_loader_accepts(cfg, table, extra):
     data = dict(_RUN, **{table: dict(extra, __probe__=1)})
