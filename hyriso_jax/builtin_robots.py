@@ -9,7 +9,7 @@ This module reads the files with :mod:`tomllib` and imports nothing from the pac
 model layer can use it (the validating loader, :func:`hyriso_jax.config.load_robot`, is a higher
 layer; ``tests/test_robot.py`` checks that both give the same robots).
 
-:func:`configs_dir` is the folder of every shipped config (``paper``, ``robots``, ``sweeps``, ``fig1``,
+:func:`configs_dir` is the folder of every shipped config (``paper``, ``robots``, ``sweeps``, ``fig1``, ``extended``,
 ``tuning``), found with :mod:`importlib.resources`, so that an installed wheel finds them too.
 """
 
@@ -21,7 +21,7 @@ from importlib.resources import files
 from pathlib import Path
 
 BUILTIN_NAMES = ("paper_2R2S", "RSRRSS", "RRRRSS")
-CONFIG_KINDS = ("paper", "robots", "sweeps", "tuning", "fig1")
+CONFIG_KINDS = ("paper", "robots", "sweeps", "tuning", "fig1", "extended")
 
 
 def configs_dir() -> Path:
