@@ -4,6 +4,7 @@ reproduce``, the experiments and the tests alike)."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
 import time
@@ -140,11 +141,38 @@ def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -
     if tr.controller_state is not None:
         for k, leaf in _named_leaves(tr.controller_state):
             out[k] = np.asarray(leaf)
-    valid = np.flatnonzero(np.asarray(tr.valid))
+    return with_poses(out, scenario, np.asarray(tr.valid), n_poses)
+
+
+def with_poses(arrays: dict[str, np.ndarray], scenario: Scenario, valid: np.ndarray, n_poses: int = 8) -> dict[str, np.ndarray]:
+    """``arrays`` (with ``t`` and ``q``) plus ``shapes`` and ``pose_times``: the robot's shape at
+    ``n_poses`` instants spread over the ``valid`` saved points (a ``(n_save,)`` bool mask)."""
+    valid = np.flatnonzero(valid)
     idx = valid[np.linspace(0, len(valid) - 1, n_poses).round().astype(int)]
-    out["shapes"] = np.asarray(_robot_shapes(scenario.plant, jnp.asarray(out["q"][idx])))
-    out["pose_times"] = out["t"][idx]
-    return out
+    arrays["shapes"] = np.asarray(_robot_shapes(scenario.plant, jnp.asarray(arrays["q"][idx])))
+    arrays["pose_times"] = arrays["t"][idx]
+    return arrays
+
+
+def hash_tree(h, obj) -> None:
+    """Feed a pytree into the :mod:`hashlib` object ``h``: its array structure, the ``repr`` of
+    its static part, and each array leaf's dtype, shape and bytes (every number counts)."""
+    arrays, static = eqx.partition(obj, eqx.is_array)
+    h.update(str(jax.tree.structure(arrays)).encode())
+    h.update(repr(static).encode())
+    for leaf in jax.tree.leaves(arrays):
+        a = np.asarray(leaf)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(a.tobytes())
+
+
+def run_fingerprint(rc: RunConfig) -> str:
+    """A hash of everything that decides a run's results: the scenario as built and the solver
+    settings (not the name or the source)."""
+    h = hashlib.sha256()
+    hash_tree(h, rc.scenario)
+    h.update(repr(rc.solver).encode())
+    return h.hexdigest()
 
 
 def save_run(out: Path, result: RunResult, scenario: Scenario) -> dict[str, Path]:

@@ -18,7 +18,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import equinox as eqx
 import jax
 import numpy as np
 
@@ -27,7 +26,15 @@ from .controllers import AbstractController
 from .metrics import status_name
 from .plotting import save_ecdf
 from .programs import ProgramCache
-from .runner import RunConfig, atomic_write_bytes, atomic_write_text, remove_stale_temporaries, solver_name, to_jsonable
+from .runner import (
+    RunConfig,
+    atomic_write_bytes,
+    atomic_write_text,
+    hash_tree,
+    remove_stale_temporaries,
+    solver_name,
+    to_jsonable,
+)
 from .simulation import resolve_solver
 from .uncertainty import UncertaintyModel
 
@@ -117,15 +124,8 @@ def fingerprint(cfg: SweepConfig) -> str:
     the uncertainty model as built (every numeric leaf and the static structure, so an edited
     robot file or a change made in Python counts too), the solver settings (with the solver that
     ``"auto"`` stands for under each controller), N, B and the seed."""
-    obj = (cfg.run.scenario, cfg.controllers, cfg.model)
-    arrays, static = eqx.partition(obj, eqx.is_array)
     h = hashlib.sha256()
-    h.update(str(jax.tree.structure(arrays)).encode())
-    h.update(repr(static).encode())
-    for leaf in jax.tree.leaves(arrays):
-        a = np.asarray(leaf)
-        h.update(str((a.dtype, a.shape)).encode())
-        h.update(a.tobytes())
+    hash_tree(h, (cfg.run.scenario, cfg.controllers, cfg.model))
     h.update(repr((cfg.run.solver, cfg.samples, cfg.chunk, cfg.seed, MANIFEST_VERSION)).encode())
     h.update(repr(sorted(resolved_solvers(cfg).items())).encode())
     if resolved_layout(cfg) == "sequential":  # (the bytes of the layout's earlier name: "lanes")
