@@ -82,6 +82,7 @@ nav:
   - Sweeps, tuning and solvers: sweeps.md
   - Performance: performance.md
   - The reproduction study: study.md
+  - Beyond the paper: gallery.md
   - Design decisions: design.md
   - API reference:
       - hyriso_jax.robot: api/robot.md
@@ -108,4 +109,5 @@ nav:
       - hyriso_jax.runner: api/runner.md
       - hyriso_jax.paper: api/paper.md
       - hyriso_jax.study: api/study.md
+      - hyriso_jax.gallery: api/gallery.md
       - hyriso_jax.xla_flags: api/xla_flags.md

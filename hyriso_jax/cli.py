@@ -1,5 +1,5 @@
-"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``, ``sweep``, ``run-sample``,
-``tune``.
+"""The ``hyriso`` command line: ``describe``, ``run``, ``reproduce``, ``gallery``, ``sweep``,
+``run-sample``, ``tune``.
 
 Every sub-command validates its inputs before any compute starts (a bad config writes no
 output) and calls the same library functions that the experiments and tests call.
@@ -128,6 +128,30 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_gallery(args) -> int:
+    from .gallery import gallery
+    from .sweep import SweepError
+
+    if args.samples < 0:
+        raise SystemExit(f"hyriso gallery: error: --samples: expected a whole number >= 0, got {args.samples}")
+    try:
+        res = gallery(Path(args.out), parts=args.parts or ("fig1", "vertical", "limits"), samples=args.samples,
+                      quick=args.quick, progress=not args.no_progress, programs=_program_cache())
+    except SweepError as exc:
+        print(f"hyriso: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished runs' folders and sweep chunks are kept in {args.out}; run the same command "
+              "again to resume the sweeps", file=sys.stderr)
+        return 130
+    for part, e in res["parts"].items():
+        for on, claims in (("one run each", e["claims"]), (f"±20 %, {args.samples} plants", e.get("sweep_claims", {}))):
+            for k, c in claims.items():
+                print(f"{part}: {k} ({on}): {c['verdict']}")
+    print(f"wrote {args.out}/gallery.md ({res['wall_s']:.1f} s)")
+    return 0
+
+
 def _cmd_sweep(args) -> int:
     from .config import load_sweep
     from .sweep import SweepError, run_sweep
@@ -218,6 +242,15 @@ def build_parser() -> argparse.ArgumentParser:
                          "else the package's own)")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
     rp.set_defaults(func=_cmd_reproduce)
+    ga = sub.add_parser("gallery", help="beyond the paper: the Fig. 1 designs, the vertical plane, joint limits; "
+                                       "figures, verdicts, ±20 %% sweeps; write gallery.md")
+    ga.add_argument("--out", default="gallery", help="output folder (default gallery/; re-run to resume the sweeps)")
+    ga.add_argument("--parts", nargs="+", choices=("fig1", "vertical", "limits"),
+                    help="which scenarios (default: all three)")
+    ga.add_argument("--samples", type=int, default=64, help="plants per ±20 %% sweep (default 64; 0: no sweeps)")
+    ga.add_argument("--quick", action="store_true", help="horizons of at most 8 s, no disturbed runs (a smoke run)")
+    ga.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ga.set_defaults(func=_cmd_gallery)
     sw = sub.add_parser("sweep", help="Monte-Carlo sweep over sampled plants (chunked, resumable)")
     sw.add_argument("config", help="a sweep TOML file (e.g. configs/sweeps/circle_pm20.toml)")
     sw.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
@@ -250,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    _setup_jax(cpu_devices=args.func is _cmd_sweep)  # first: before jax and equinox are imported
+    _setup_jax(cpu_devices=args.func in (_cmd_sweep, _cmd_gallery))  # first: before jax and equinox are imported
 
     from .config import ConfigError
     from .robot import RobotError

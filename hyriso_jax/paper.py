@@ -90,13 +90,16 @@ def load_paper_runs(config_dir: Path | None = None, quick: bool = False) -> dict
         if not path.is_file():
             raise ConfigError(f"{config_dir}: missing run config {path.name} (needed: {', '.join(RUN_NAMES)})")
         rc = load_run(path)
-        if quick:
-            h = QUICK_HORIZON[name.split("_")[0]]
-            full = float(rc.scenario.t1)
-            n_save = max(int(round((rc.solver.n_save - 1) * h / full)) + 1, 2)
-            rc = with_horizon(rc, min(h, full), n_save)
-        runs[name] = rc
+        runs[name] = shortened(rc, QUICK_HORIZON[name.split("_")[0]]) if quick else rc
     return runs
+
+
+def shortened(rc: RunConfig, horizon: float) -> RunConfig:
+    """``rc`` on the horizon min(``horizon``, its own), its save grid thinned in proportion (the
+    same spacing, at least 2 points): the ``--quick`` runs."""
+    full = float(rc.scenario.t1)
+    n_save = max(int(round((rc.solver.n_save - 1) * horizon / full)) + 1, 2)
+    return with_horizon(rc, min(horizon, full), n_save)
 
 
 def _ratio(a, b):

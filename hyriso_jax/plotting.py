@@ -98,14 +98,38 @@ def save_error_figure(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], 
     return path
 
 
-def save_ecdf(path: Path, series: Mapping[str, np.ndarray], xlabel: str) -> None:
-    """Empirical CDFs of one or more samples (log x axis), one line per ``series`` entry."""
+def save_coordinate_figure(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], index: Sequence[int],
+                           labels: Sequence[str], low=None, high=None, title=""):
+    """Chosen coordinates q_i(t) of several runs, one panel per coordinate, with the limits
+    ``low[k]``, ``high[k]`` of panel k drawn dashed (None or ±inf: no line)."""
+    fig = Figure(figsize=(7, 2.4 * len(index)))
+    for k, (i, label) in enumerate(zip(index, labels, strict=True)):
+        ax = fig.add_subplot(len(index), 1, k + 1)
+        for name, run in runs.items():
+            ax.plot(run["t"], run["q"][:, i], lw=1.0, label=name)
+        for lim in (low, high):
+            if lim is not None and np.isfinite(lim[k]):
+                ax.axhline(lim[k], color="k", ls="--", lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        if k == 0:
+            ax.set_title(title, fontsize=9)
+            ax.legend(fontsize=7)
+    ax.set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def save_ecdf(path: Path, series: Mapping[str, np.ndarray], xlabel: str, log: bool = True) -> None:
+    """Empirical CDFs of one or more samples (``log``: a log x axis), one line per ``series`` entry."""
     fig = Figure(figsize=(6, 3.6))
     ax = fig.add_subplot()
     for label, x in series.items():
         x = np.sort(np.asarray(x, dtype=float))
         ax.step(x, np.arange(1, x.size + 1) / max(x.size, 1), where="post", label=label)
-    ax.set_xscale("log")
+    if log:
+        ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("fraction of samples")
     ax.grid(alpha=0.3, which="both")
