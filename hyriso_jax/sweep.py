@@ -58,8 +58,10 @@ _OLD_METRIC_NAMES = {"rms_error_after_4s": "rms_error_after_transient", "max_err
 class SweepConfig:
     """A sweep: the nominal ``run``, the ``controllers`` to compare on every sampled plant, the
     uncertainty ``model``, N = ``samples`` in chunks of B = ``chunk`` from ``seed``, the batch
-    ``layout`` ("auto", "vmap" or "sequential"), a ``name``, a ``source`` label and ``raw``, a
-    JSON-able record of how it was configured (kept in the manifest, not hashed)."""
+    ``layout`` ("auto", "vmap" or "sequential"), a ``name``, a ``source`` label, ``raw``, a
+    JSON-able record of how it was configured (kept in the manifest, not hashed), and ``cluster``,
+    where the config asks it to run (``{"scheduler": ADDRESS}`` or ``{"workers": N}``; None: in
+    this process; neither hashed nor recorded)."""
 
     name: str
     run: RunConfig
@@ -71,6 +73,7 @@ class SweepConfig:
     source: str = "<python>"
     raw: dict = dataclasses.field(default_factory=dict)
     layout: str = "auto"
+    cluster: Mapping[str, Any] | None = None
 
     def __post_init__(self):
         for name in ("samples", "chunk"):
@@ -211,9 +214,61 @@ def _prepare(out: Path, cfg: SweepConfig, upgrade: bool = False) -> dict:
         "or the solver or layout that \"auto\" stands for); use another --out folder or delete this one")
 
 
+def compute_chunk(cfg: SweepConfig, out: str | Path, start: int, stop: int,
+                  programs: ProgramCache | str | Path | None = None) -> int:
+    """Compute samples ``start`` to ``stop`` of the sweep and write their chunk file into ``out``
+    atomically (a killed process leaves no partial chunk; a chunk computed twice is written twice
+    with the same bytes).  The chunk is padded to B samples, so that every chunk of a sweep reuses
+    one compiled program.  Returns the number of samples written.  This is one task of a sweep
+    on a cluster (:mod:`hyriso_jax.cluster`)."""
+    out = Path(out)
+    if programs is not None and not isinstance(programs, ProgramCache):
+        programs = ProgramCache(programs)
+    idx = np.minimum(np.arange(start, start + cfg.chunk), stop - 1)
+    res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver,
+                        programs=programs, layout=cfg.layout)
+    flat = {k: v[: stop - start] for k, v in _flatten(res).items()}
+    buf = io.BytesIO()
+    np.savez(buf, **flat)
+    atomic_write_bytes(_chunk_path(out, start, stop), buf.getvalue())
+    return stop - start
+
+
+def prepare_sweep(cfg: SweepConfig, out: str | Path, upgrade: bool = False) -> list[tuple[int, int]]:
+    """Create or check ``out``'s manifest (a :class:`SweepError` if the folder holds another
+    sweep), remove what a killed process was writing, and return the chunks still to compute."""
+    out = Path(out)
+    _prepare(out, cfg, upgrade)
+    for folder in (out, out / "chunks"):  # what a killed run was writing when it died
+        remove_stale_temporaries(folder)
+    return [(s, e) for s, e in chunk_plan(cfg.samples, cfg.chunk) if not _chunk_path(out, s, e).exists()]
+
+
+def finish_sweep(cfg: SweepConfig, out: str | Path, wall_s: float, report: bool = True, devices: int | None = None) -> dict:
+    """Add this session's ``wall_s`` to ``timing.json``; if every chunk is there, aggregate them
+    into ``summary.json`` (and ``report.md`` with ``report``) and return the summary, else
+    ``{"complete": False, "chunks_done": …}``.  ``devices``: of the session (default: this process's)."""
+    out = Path(out)
+    plan = chunk_plan(cfg.samples, cfg.chunk)
+    timing_path = out / "timing.json"
+    timing = json.loads(timing_path.read_text()) if timing_path.exists() else {"wall_s": 0.0, "sessions": 0}
+    timing = {"wall_s": timing["wall_s"] + wall_s, "sessions": timing["sessions"] + 1}
+    atomic_write_text(timing_path, json.dumps(timing))
+    missing = sum(not _chunk_path(out, s, e).exists() for s, e in plan)
+    if missing:
+        return {"complete": False, "chunks_done": len(plan) - missing}
+    summary = aggregate(out, cfg)
+    summary["wall_s"] = timing["wall_s"]
+    summary["devices"] = len(jax.devices()) if devices is None else devices  # of the session that completed it
+    atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
+    if report:
+        write_report(out, summary)
+    return summary
+
+
 def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chunks: int | None = None,
               report: bool = True, programs: ProgramCache | str | Path | None = None, upgrade: bool = False) -> dict:
-    """Run (or resume) a sweep into ``out``; returns the summary (also written to disk).
+    """Run (or resume) a sweep into ``out`` in this process; returns the summary (also written to disk).
 
     ``max_chunks`` stops after that many newly computed chunks (for tests of resumption);
     ``report=False`` skips ``report.md`` and its figures (summary.json is always written);
@@ -221,16 +276,13 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
     chunk program on disk, so that the next sweep of the same structure skips tracing
     (``hyriso sweep`` uses ``HYRISO_CACHE_DIR/programs``).  ``upgrade`` resumes a folder begun
     by an earlier version whose manifest records the same configuration (see the error it
-    raises otherwise).
+    raises otherwise).  :func:`hyriso_jax.cluster.run_sweep_on_cluster` runs the same chunks as
+    tasks on a Dask cluster.
     """
     out = Path(out)
     if programs is not None and not isinstance(programs, ProgramCache):
         programs = ProgramCache(programs)
-    _prepare(out, cfg, upgrade)
-    for folder in (out, out / "chunks"):  # what a killed run was writing when it died
-        remove_stale_temporaries(folder)
-    plan = chunk_plan(cfg.samples, cfg.chunk)
-    todo = [(s, e) for s, e in plan if not _chunk_path(out, s, e).exists()]
+    todo = prepare_sweep(cfg, out, upgrade)
     done0 = cfg.samples - sum(e - s for s, e in todo)
     bar = None
     if progress:
@@ -243,35 +295,14 @@ def run_sweep(cfg: SweepConfig, out: str | Path, progress: bool = True, max_chun
         for s, e in todo:
             if max_chunks is not None and computed >= max_chunks:
                 break
-            # pad the last chunk to B so that every chunk reuses one compiled program
-            idx = np.arange(s, s + cfg.chunk)
-            idx = np.minimum(idx, e - 1)
-            res = batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, idx, cfg.run.solver,
-                                programs=programs, layout=cfg.layout)
-            flat = {k: v[: e - s] for k, v in _flatten(res).items()}
-            buf = io.BytesIO()
-            np.savez(buf, **flat)
-            atomic_write_bytes(_chunk_path(out, s, e), buf.getvalue())
+            n = compute_chunk(cfg, out, s, e, programs)
             computed += 1
             if bar is not None:
-                bar.update(e - s)
+                bar.update(n)
     finally:
         if bar is not None:
             bar.close()
-    wall = time.perf_counter() - t0
-    timing_path = out / "timing.json"
-    timing = json.loads(timing_path.read_text()) if timing_path.exists() else {"wall_s": 0.0, "sessions": 0}
-    timing = {"wall_s": timing["wall_s"] + wall, "sessions": timing["sessions"] + 1}
-    atomic_write_text(timing_path, json.dumps(timing))
-    if any(not _chunk_path(out, s, e).exists() for s, e in plan):
-        return {"complete": False, "chunks_done": len(plan) - sum(not _chunk_path(out, s, e).exists() for s, e in plan)}
-    summary = aggregate(out, cfg)
-    summary["wall_s"] = timing["wall_s"]
-    summary["devices"] = len(jax.devices())  # of the session that completed the sweep (wall_s depends on it)
-    atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
-    if report:
-        write_report(out, summary)
-    return summary
+    return finish_sweep(cfg, out, time.perf_counter() - t0, report)
 
 
 def load_results(out: str | Path) -> dict[str, np.ndarray]:
