@@ -64,6 +64,14 @@ def _program_cache():
     return None if where is None else ProgramCache(where / "programs")
 
 
+def _worker_setup(cache_dir: str | None) -> None:
+    """The CLI's settings in a Dask worker of ``hyriso sweep --workers/--scheduler``: those of
+    :func:`_setup_jax` with one device per worker process (the workers are the parallelism) and
+    the client's cache folder (``None``: off), which must be one all workers share."""
+    os.environ["HYRISO_CACHE_DIR"] = "off" if cache_dir is None else cache_dir
+    _setup_jax(cpu_devices=False)
+
+
 def _cpu_devices_per_core() -> None:
     """Make each CPU core a JAX device (``jax_num_cpu_devices``), so that ``batch_metrics``
     shards a sweep's chunks over all cores: one CPU device runs a vmapped solve on one core, so
@@ -157,9 +165,15 @@ def _cmd_sweep(args) -> int:
     from .sweep import SweepError, run_sweep
 
     cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed, layout=args.layout)
+    cluster = dict(cfg.cluster or {})
+    if args.scheduler is not None or args.workers is not None:  # the command line wins over [cluster]
+        cluster = {"scheduler": args.scheduler} if args.scheduler is not None else {"workers": args.workers}
     try:
-        summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress, programs=_program_cache(),
-                            upgrade=args.upgrade)
+        if cluster:
+            summary = _sweep_on_cluster(cfg, Path(args.out), cluster, args)
+        else:
+            summary = run_sweep(cfg, Path(args.out), progress=not args.no_progress, programs=_program_cache(),
+                                upgrade=args.upgrade)
     except SweepError as exc:
         print(f"hyriso: error: {exc}", file=sys.stderr)
         return 2
@@ -171,6 +185,21 @@ def _cmd_sweep(args) -> int:
         print(f"{c}: failure rate {e['failure_rate']:.3g}, RMS error p50 {s['p50']:.4g} m, p95 {s['p95']:.4g} m")
     print(f"wrote {args.out}/summary.json and report.md ({summary['n_samples']} samples, {summary['wall_s']:.1f} s)")
     return 0
+
+
+def _sweep_on_cluster(cfg, out: Path, cluster: dict, args) -> dict:
+    """``hyriso sweep`` on a Dask cluster: the workers get the CLI's settings (:func:`_worker_setup`)
+    and this process's cache folder."""
+    import functools
+
+    from .cluster import cluster_client, run_sweep_on_cluster
+
+    where = _cache_dir()
+    programs = None if where is None else where / "programs"
+    setup = functools.partial(_worker_setup, None if where is None else str(where))
+    with cluster_client(cluster.get("scheduler"), cluster.get("workers")) as client:
+        return run_sweep_on_cluster(cfg, out, client, progress=not args.no_progress, programs=programs,
+                                    upgrade=args.upgrade, worker_setup=setup)
 
 
 def _cmd_run_sample(args) -> int:
@@ -261,6 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="samples side by side in vmapped solves, or one after the other on each device (default: "
                          "the config's, else auto: on a CPU sequential below chunk 128 and when a controller runs on "
                          "an implicit solver, vmap otherwise; 'lanes' is the old name of 'sequential')")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run the chunks as tasks on the Dask cluster at ADDRESS (e.g. tcp://host:8786; needs "
+                         "pip install 'hyriso_jax[cluster]'); OUT must be on a filesystem all workers share")
+    where.add_argument("--workers", type=int, metavar="N",
+                    help="run the chunks on a new local Dask cluster of N worker processes (one device each)")
     sw.add_argument("--upgrade", action="store_true",
                     help="resume a folder begun by an earlier version whose manifest records this same sweep")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -285,12 +320,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _setup_jax(cpu_devices=args.func in (_cmd_sweep, _cmd_gallery))  # first: before jax and equinox are imported
 
+    from .cluster import ClusterError
     from .config import ConfigError
     from .robot import RobotError
 
     try:
         return args.func(args)
-    except (ConfigError, RobotError) as exc:
+    except (ConfigError, RobotError, ClusterError) as exc:
         print(f"hyriso: error: {exc}", file=sys.stderr)
         return 2
 

@@ -488,7 +488,24 @@ def load_run(path: str | Path) -> RunConfig:
 # Sweep configurations (nominal run + controllers + uncertainty)
 # ---------------------------------------------------------------------------------------------
 
-_SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "layout", "controllers", "uncertainty"}
+_SWEEP_KEYS = {"name", "description", "run", "samples", "chunk", "seed", "layout", "controllers", "uncertainty",
+               "cluster"}
+_CLUSTER_KEYS = {"scheduler", "workers"}
+
+
+def _cluster(where: str, d) -> dict:
+    """A sweep's ``[cluster]`` table: ``scheduler = "ADDRESS"`` or ``workers = N`` (one of them)."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a table")
+    _check_keys(where, d, _CLUSTER_KEYS)
+    if len(d) != 1:
+        raise ConfigError(f"{where}: give one of 'scheduler' (an address, e.g. \"tcp://host:8786\") or 'workers' "
+                          f"(a number of local worker processes), got {sorted(d) or 'neither'}")
+    if "scheduler" in d and not (isinstance(d["scheduler"], str) and d["scheduler"].strip()):
+        raise ConfigError(f"{where}.scheduler: expected an address string, got {d['scheduler']!r}")
+    if "workers" in d:
+        _int(f"{where}.workers", d["workers"], 1, 4096)
+    return dict(d)
 _UNC_KEYS = {"default", "params", "q0", "disturbance", "obstacles"}
 
 
@@ -576,9 +593,12 @@ def load_sweep(path: str | Path, samples: int | None = None, chunk: int | None =
         layout = "sequential"
     if layout not in LAYOUTS:
         raise ConfigError(f"{src}: layout: expected one of {list(LAYOUTS)}, got {layout!r}")
+    cluster = _cluster(f"{src}: cluster", data["cluster"]) if "cluster" in data else None
     raw = dict(data, samples=samples, chunk=chunk, seed=seed, layout=layout, run=str(run.source))
+    raw.pop("cluster", None)  # where it runs is not what it computes
     try:  # (the chunk's memory estimate: chunk × solver.n_save)
-        return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw, layout)
+        return SweepConfig(data.get("name", path.stem), run, controllers, model, samples, chunk, seed, src, raw, layout,
+                           cluster)
     except ValueError as exc:
         raise ConfigError(f"{src}: {exc}") from None
 
