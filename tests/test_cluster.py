@@ -18,41 +18,11 @@ import time
 from pathlib import Path
 
 import pytest
-
-from hyriso_jax.builtin_robots import configs_dir
+from cluster_cases import write_sweep
 
 pytest.importorskip("distributed")
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN = f'''base = "{configs_dir() / "paper" / "circle_adaptive.toml"}"
-name = "cluster_probe"
-horizon = 2.0
-[solver]
-n_save = 21
-'''
-SWEEP = '''name = "cluster_probe"
-run = "run.toml"
-samples = {samples}
-chunk = 2
-seed = 3
-{extra}
-[controllers.adaptive]
-kind = "adaptive"
-lam = 18.0
-ks = 1.0
-gamma = 2.75
-theta0 = 0.05
-
-[uncertainty]
-default = {{ dist = "uniform_rel", rel = 0.2 }}
-'''
-
-
-def _write(folder: Path, samples: int = 8, extra: str = "") -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "run.toml").write_text(RUN)
-    (folder / "sweep.toml").write_text(SWEEP.format(samples=samples, extra=extra))
-    return folder / "sweep.toml"
 
 
 def _env(**kw):
@@ -70,7 +40,7 @@ def _chunks(out: Path) -> dict[str, bytes]:
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> dict[str, bytes]:
     """The chunk files of a one-process ``hyriso sweep`` (one device, as each worker has)."""
-    cfg = _write(tmp_path_factory.mktemp("ref"))
+    cfg = write_sweep(tmp_path_factory.mktemp("ref"))
     res = subprocess.run(_hyriso("sweep", str(cfg), "--out", str(cfg.parent / "out"), "--no-progress"),
                          env=_env(HYRISO_CPU_DEVICES="1"), capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -86,7 +56,7 @@ def test_a_killed_worker_loses_nothing_and_the_chunks_equal_one_process(referenc
     from hyriso_jax.cluster import cluster_client, run_sweep_on_cluster
     from hyriso_jax.config import load_sweep
 
-    cfg = load_sweep(_write(tmp_path))
+    cfg = load_sweep(write_sweep(tmp_path))
     out = tmp_path / "out"
     for k, v in _env().items():  # the workers are spawned with this process's environment
         monkeypatch.setenv(k, v)
@@ -112,7 +82,7 @@ def test_a_killed_worker_loses_nothing_and_the_chunks_equal_one_process(referenc
 
 
 def test_cli_client_killed_then_resumed(reference, tmp_path):
-    cfg = _write(tmp_path)
+    cfg = write_sweep(tmp_path)
     out = tmp_path / "out"
     cmd = _hyriso("sweep", str(cfg), "--out", str(out), "--workers", "2", "--no-progress")
     proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
@@ -134,7 +104,7 @@ def test_cli_client_killed_then_resumed(reference, tmp_path):
 def test_without_dask_the_option_names_the_extra(tmp_path, monkeypatch, capsys):
     from hyriso_jax.cli import main
 
-    cfg = _write(tmp_path)
+    cfg = write_sweep(tmp_path)
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "out"), "--workers", "2"]) == 2
     assert "pip install 'hyriso_jax[cluster]'" in capsys.readouterr().err
@@ -151,14 +121,14 @@ def test_bad_cluster_table(tmp_path, table, field):
     from hyriso_jax.config import ConfigError, load_sweep
 
     with pytest.raises(ConfigError, match=field):
-        load_sweep(_write(tmp_path, extra=table))
+        load_sweep(write_sweep(tmp_path, extra=table))
 
 
 def test_cluster_table_is_read_and_not_fingerprinted(tmp_path):
     from hyriso_jax.config import load_sweep
     from hyriso_jax.sweep import fingerprint
 
-    a = load_sweep(_write(tmp_path / "a", extra="[cluster]\nworkers = 3"))
-    b = load_sweep(_write(tmp_path / "b"))
+    a = load_sweep(write_sweep(tmp_path / "a", extra="[cluster]\nworkers = 3"))
+    b = load_sweep(write_sweep(tmp_path / "b"))
     assert a.cluster == {"workers": 3} and b.cluster is None
     assert fingerprint(a) == fingerprint(b)
