@@ -100,6 +100,7 @@ nav:
       - hyriso_jax.uncertainty: api/uncertainty.md
       - hyriso_jax.batch: api/batch.md
       - hyriso_jax.sweep: api/sweep.md
+      - hyriso_jax.cluster: api/cluster.md
       - hyriso_jax.gains: api/gains.md
       - hyriso_jax.objective: api/objective.md
       - hyriso_jax.tune: api/tune.md

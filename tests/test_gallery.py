@@ -121,3 +121,36 @@ def test_joint_limit_scenario_through_the_cli(tmp_path, monkeypatch):
     (out / "runs" / "lines_adaptive_limits" / "fingerprint.txt").write_text("0" * 64)
     with pytest.raises(AssertionError, match="executed again"):
         G.gallery(out, parts=("limits",), samples=0, progress=False)
+
+
+def test_the_committed_gallery_verdicts_follow_from_its_data():
+    """benchmarks/gallery_n64: every verdict and condition fraction of gallery.json, recomputed
+    by the rules from the runs' metrics it records and from the sweeps' committed chunks."""
+    from pathlib import Path
+
+    from hyriso_jax.config import load_sweep
+    from hyriso_jax.study import table_from_results
+    from hyriso_jax.sweep import fingerprint, load_results
+
+    where = Path(__file__).resolve().parents[1] / "benchmarks" / "gallery_n64"
+    res = json.loads((where / "gallery.json").read_text())
+    assert set(res["parts"]) == set(G.PARTS) and res["samples"] == 64 and not res["quick"]
+    for part, e in res["parts"].items():
+        assert set(e["metrics"]) == set(G._run_names(part))
+        again = G._nominal_claims(part, e["metrics"])
+        tables = {}
+        for key, cfg_name in G.SWEEPS[part].items():
+            cfg = load_sweep(cfg_name, samples=64, chunk=16)
+            folder = where / "sweeps" / cfg.name
+            manifest = json.loads((folder / "manifest.json").read_text())
+            if jax.default_backend() == "cpu":  # (the layout "auto" stands for, hashed too, is the CPU's)
+                assert manifest["fingerprint"] == fingerprint(cfg), cfg.name  # the shipped config as it is today
+            flat = load_results(folder)
+            np.testing.assert_array_equal(flat["index"], np.arange(64))
+            tables[key] = table_from_results(flat, list(cfg.controllers))
+        for mine, theirs in ((again, e["claims"]), (G._sweep_claims(part, tables), e.get("sweep_claims", {}))):
+            assert set(mine) == set(theirs), part
+            for k, c in mine.items():
+                assert c["verdict"] == theirs[k]["verdict"], (part, k)
+                assert c["conditions"] == pytest.approx(theirs[k]["conditions"], nan_ok=True), (part, k)
+    assert res["parts"]["limits"]["sweep_claims"]["limits"]["verdict"] == "reproduced"
