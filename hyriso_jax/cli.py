@@ -149,8 +149,8 @@ def _cmd_gallery(args) -> int:
         print(f"hyriso: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\ninterrupted: finished runs' folders and sweep chunks are kept in {args.out}; run the same command "
-              "again to resume the sweeps", file=sys.stderr)
+        print(f"\ninterrupted: finished runs and sweep chunks are kept in {args.out}; run the same command "
+              "again to resume", file=sys.stderr)
         return 130
     for part, e in res["parts"].items():
         for on, claims in (("one run each", e["claims"]), (f"±20 %, {args.samples} plants", e.get("sweep_claims", {}))):
@@ -273,7 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=_cmd_reproduce)
     ga = sub.add_parser("gallery", help="beyond the paper: the Fig. 1 designs, the vertical plane, joint limits; "
                                        "figures, verdicts, ±20 %% sweeps; write gallery.md")
-    ga.add_argument("--out", default="gallery", help="output folder (default gallery/; re-run to resume the sweeps)")
+    ga.add_argument("--out", default="gallery",
+                    help="output folder (default gallery/; re-run the same command to resume: finished runs are read "
+                         "back, sweeps resume from their chunks)")
     ga.add_argument("--parts", nargs="+", choices=("fig1", "vertical", "limits"),
                     help="which scenarios (default: all three)")
     ga.add_argument("--samples", type=int, default=64, help="plants per ±20 %% sweep (default 64; 0: no sweeps)")
