@@ -166,6 +166,10 @@ def _cmd_sweep(args) -> int:
 
     cfg = load_sweep(args.config, samples=args.samples, chunk=args.chunk, seed=args.seed, layout=args.layout)
     cluster = dict(cfg.cluster or {})
+    if args.workers is not None and args.workers < 1:
+        raise SystemExit(f"hyriso sweep: error: --workers: expected a whole number >= 1, got {args.workers}")
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise SystemExit("hyriso sweep: error: --scheduler: expected an address such as tcp://host:8786, got ''")
     if args.scheduler is not None or args.workers is not None:  # the command line wins over [cluster]
         cluster = {"scheduler": args.scheduler} if args.scheduler is not None else {"workers": args.workers}
     try:
@@ -192,9 +196,13 @@ def _sweep_on_cluster(cfg, out: Path, cluster: dict, args) -> dict:
     and this process's cache folder."""
     import functools
 
-    from .cluster import cluster_client, run_sweep_on_cluster
+    from .cluster import cluster_client, require_distributed, run_sweep_on_cluster
+    from .sweep import prepare_sweep
 
+    require_distributed()  # without Dask: its error, and nothing written
+    prepare_sweep(cfg, out, args.upgrade)  # a folder of another sweep is refused before any cluster starts
     where = _cache_dir()
+    where = None if where is None else where.resolve()  # the same path on every worker
     programs = None if where is None else where / "programs"
     setup = functools.partial(_worker_setup, None if where is None else str(where))
     with cluster_client(cluster.get("scheduler"), cluster.get("workers")) as client:

@@ -16,7 +16,7 @@ with the same manifest, fingerprint, chunk files and summary, as tasks of a
   tasks), and a chunk computed twice is written twice with the same bytes.  If the client or the
   scheduler dies, running the same sweep again resumes from the chunks on disk, as a one-process
   sweep does.
-- **Settings on the workers.**  A task first calls ``worker_setup`` (once per worker process),
+- **Settings on the workers.**  A task first calls ``worker_setup`` (once per worker process and setup),
   before it unpickles the sweep: that is where float64, the XLA flags and the compilation cache
   are set (``hyriso sweep --workers/--scheduler`` passes the CLI's own settings).  A worker whose
   float64 setting differs from this process's refuses the task with an error saying so, rather
@@ -35,7 +35,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-_WORKER: dict[str, Any] = {"setup_done": False, "configs": {}}  # per worker process
+_WORKER: dict[str, Any] = {"setups": set(), "configs": {}, "programs": {}}  # per worker process
 
 
 class ClusterError(RuntimeError):
@@ -52,27 +52,32 @@ def require_distributed():
     return distributed
 
 
-def _chunk_task(setup: Callable[[], None] | None, key: str, payload: bytes, x64: bool, out: str, start: int, stop: int,
-                programs: str | None) -> int:
-    """One chunk on a worker: the settings first, then the sweep (unpickled once per worker and
-    sweep), then :func:`~hyriso_jax.sweep.compute_chunk`."""
-    if not _WORKER["setup_done"]:
+def _chunk_task(setup: Callable[[], None] | None, setup_key: str, key: str, payload: bytes, x64: bool, out: str,
+                start: int, stop: int, programs: str | None) -> int:
+    """One chunk on a worker: the settings first (each distinct ``setup`` once per worker
+    process), then the sweep (unpickled once per worker and sweep), then
+    :func:`~hyriso_jax.sweep.compute_chunk` with one program cache per folder and worker."""
+    if setup_key not in _WORKER["setups"]:
         if setup is not None:
             setup()
-        _WORKER["setup_done"] = True
+        _WORKER["setups"].add(setup_key)
     import jax
 
-    if bool(jax.config.jax_enable_x64) != x64:
-        raise ClusterError(f"this worker computes with jax_enable_x64 = {bool(jax.config.jax_enable_x64)}, the sweep was "
-                           f"built with {x64}: pass a worker_setup that sets it (hyriso sweep does)")
+    mine = bool(jax.config.jax_enable_x64)
+    if mine != x64:
+        raise ClusterError(f"this worker computes with jax_enable_x64 = {mine}, the client built the sweep with "
+                           f"jax_enable_x64 = {x64}: pass a worker_setup that sets jax_enable_x64 = {x64} "
+                           "(hyriso sweep does)")
     cfg = _WORKER["configs"].get(key)
     if cfg is None:
         import cloudpickle
 
         cfg = _WORKER["configs"][key] = cloudpickle.loads(payload)
+    from .programs import ProgramCache
     from .sweep import compute_chunk
 
-    return compute_chunk(cfg, out, start, stop, programs)
+    cache = None if programs is None else _WORKER["programs"].setdefault(programs, ProgramCache(programs))
+    return compute_chunk(cfg, out, start, stop, cache)
 
 
 def run_sweep_on_cluster(cfg, out: str | Path, client, progress: bool = True, report: bool = True,
@@ -98,6 +103,8 @@ def run_sweep_on_cluster(cfg, out: str | Path, client, progress: bool = True, re
     fp = fingerprint(cfg)
     payload = cloudpickle.dumps(cfg)
     key = hashlib.sha256(payload).hexdigest()[:16]
+    setup_key = hashlib.sha256(cloudpickle.dumps(worker_setup)).hexdigest()[:16]
+    where = hashlib.sha256(str(out).encode()).hexdigest()[:8]  # two folders of one sweep are two sets of tasks
     x64 = bool(jax.config.jax_enable_x64)
     t0 = time.perf_counter()
     bar = None
@@ -106,9 +113,9 @@ def run_sweep_on_cluster(cfg, out: str | Path, client, progress: bool = True, re
 
         n_chunks = -(-cfg.samples // cfg.chunk)
         bar = tqdm(total=n_chunks, initial=n_chunks - len(todo), desc=cfg.name, unit="chunk")
-    futures = [client.submit(_chunk_task, worker_setup, key, payload, x64, str(out), s, e,
-                             None if programs is None else str(programs),
-                             key=f"hyriso-chunk-{fp[:16]}-{s:08d}-{e:08d}", pure=False, retries=retries)
+    futures = [client.submit(_chunk_task, worker_setup, setup_key, key, payload, x64, str(out), s, e,
+                             None if programs is None else str(Path(programs).resolve()),
+                             key=f"hyriso-chunk-{fp[:16]}-{where}-{s:08d}-{e:08d}", pure=False, retries=retries)
                for s, e in todo]
     try:
         for fut in as_completed(futures):
@@ -133,7 +140,13 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None):
     if (scheduler is None) == (workers is None):
         raise ClusterError("cluster: give either a scheduler address or a number of workers, not both or neither")
     if scheduler is not None:
-        with distributed.Client(scheduler) as client:
+        if not (isinstance(scheduler, str) and scheduler.strip()):
+            raise ClusterError(f"cluster.scheduler: expected an address such as 'tcp://host:8786', got {scheduler!r}")
+        try:
+            client = distributed.Client(scheduler, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise ClusterError(f"cluster.scheduler: cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
+        with client:
             yield client
         return
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:

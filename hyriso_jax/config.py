@@ -460,6 +460,8 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
     if "joint_centring" in data:  # only ever a subtask: it monitors nothing
         d = data["joint_centring"]
         w = f"{src}: joint_centring"
+        if not isinstance(d, dict):
+            raise ConfigError(f"{w}: expected a table [joint_centring] with weight (and center)")
         _check_keys(w, d, {"weight", "center"}, {"weight"})
         weight = _finite(f"{w}.weight", _number(f"{w}.weight", d["weight"]))
         if weight < 0:

@@ -45,7 +45,7 @@ from .runner import (
     with_poses,
 )
 from .study import _claim, _ok, judge_a, judge_b, nominal_table, table_from_results
-from .sweep import load_results, run_sweep
+from .sweep import SweepError, fingerprint, load_results, run_sweep
 
 PARTS = ("fig1", "vertical", "limits")
 FIG1_DESIGNS = ("RSRRSS_arc", "RRRRSS_arc")
@@ -151,7 +151,8 @@ def _run(where: Path, rc: RunConfig, programs) -> tuple[dict, dict]:
     fp = run_fingerprint(rc)
     mark = where / "fingerprint.txt"
     if mark.is_file() and mark.read_text() == fp:
-        metrics = json.loads((where / "summary.json").read_text())["metrics"]
+        metrics = {k: float(v) if v in ("nan", "inf", "-inf") else v  # (to_jsonable's strings for them)
+                   for k, v in json.loads((where / "summary.json").read_text())["metrics"].items()}
         with np.load(where / "trajectory.npz") as z:
             arrays = dict(z)
         valid = np.isfinite(arrays["q"]).all(1) & np.isfinite(arrays["qd"]).all(1)
@@ -198,15 +199,19 @@ def _figures(out: Path, part: str, runs: Mapping[str, RunConfig], arrays: Mappin
     return written
 
 
+def _sweep_config(name: str, samples: int, quick: bool):
+    """A gallery sweep: the shipped config with ``samples`` plants in chunks of min(samples, 16)."""
+    cfg = load_sweep(name, samples=samples, chunk=min(samples, 16))
+    return dataclasses.replace(cfg, run=shortened(cfg.run, QUICK_HORIZON)) if quick else cfg
+
+
 def _sweep_part(out: Path, part: str, samples: int, quick: bool, progress: bool, programs) -> dict:
     """Run (or resume) the part's sweeps into ``out/sweeps/NAME``; their tables and summaries."""
     tables, summaries = {}, {}
     for key, cfg_name in SWEEPS[part].items():
         if quick and key.endswith("_disturbed"):
             continue
-        cfg = load_sweep(cfg_name, samples=samples, chunk=min(samples, 16))
-        if quick:
-            cfg = dataclasses.replace(cfg, run=shortened(cfg.run, QUICK_HORIZON))
+        cfg = _sweep_config(cfg_name, samples, quick)
         where = out / "sweeps" / cfg.name
         summaries[key] = run_sweep(cfg, where, progress=progress, programs=programs)
         tables[key] = table_from_results(load_results(where), list(cfg.controllers))
@@ -224,16 +229,21 @@ def gallery(out: str | Path, parts: Sequence[str] = PARTS, samples: int = 64, qu
     (``sweeps/NAME``), ``gallery.json`` and ``gallery.md``.  Every config is validated before
     anything runs.  Resumable: a run finished earlier with the same config is read back, a
     sweep resumes from its chunks, so an interrupted gallery run again loses no finished work
-    and writes the same ``gallery.json``.  ``quick``: horizons of at most ``QUICK_HORIZON`` (a smoke
+    and writes the same ``gallery.json`` (but for its wall time).  ``quick``: horizons of at most ``QUICK_HORIZON`` (a smoke
     run; without the disturbed runs, so without claim (b))."""
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
         raise ValueError(f"gallery samples: expected a whole number >= 0, got {samples!r}")
     all_runs = load_gallery_runs(parts, quick)  # raises before any output is written
-    if samples:
-        for part in all_runs:
-            for cfg_name in SWEEPS[part].values():
-                load_sweep(cfg_name, samples=samples, chunk=min(samples, 16))
     out = Path(out)
+    if samples:  # every sweep config valid, and no sweep folder holding another sweep (before anything runs)
+        for part in all_runs:
+            for key, cfg_name in SWEEPS[part].items():
+                cfg = _sweep_config(cfg_name, samples, quick)
+                man = out / "sweeps" / cfg.name / "manifest.json"
+                if not (quick and key.endswith("_disturbed")) and man.is_file() and \
+                        json.loads(man.read_text()).get("fingerprint") != fingerprint(cfg):
+                    raise SweepError(f"{man.parent}: holds a different sweep (other --samples, or --quick against a full "
+                                     "run); use another --out folder or delete this one")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     bar = None

@@ -49,7 +49,10 @@ def read_run_toml(path: str | Path) -> dict[str, Any]:
     seen = {path.resolve()}
     current = path  # each base is relative to the file that names it
     while "base" in data:
-        base_path = (current.parent / data.pop("base")).resolve()
+        base = data.pop("base")
+        if not isinstance(base, str):
+            raise ConfigError(f"{current}: base: expected the path of another TOML file, got {base!r}")
+        base_path = (current.parent / base).resolve()
         if base_path in seen:
             raise ConfigError(f"{current}: base: circular reference to {base_path}")
         seen.add(base_path)

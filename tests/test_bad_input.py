@@ -148,6 +148,7 @@ LINES_CASES = [
     ("[joint_centring]\nweight = 1.0\ncenter = [0.0, 0.0, inf, 0.0]", "joint_centring.center"),
     ("[joint_centring]\nweight = 1.0\ncenter = [0.0, 0.0, 0.0]", "joint_centring.center"),
     ("[joint_centring]\ncenter = [0.0, 0.0, 0.0, 0.0]", "joint_centring"),
+    ('joint_centring = "strong"', "joint_centring: expected a table"),
 ]
 
 
@@ -191,6 +192,7 @@ ROBOT_CASES = [
     ("gravity = [0.0, 0.0]", "gravity = [0.0, -inf]", "gravity[1]"),
     ("end_effector_mass = 0.25", "end_effector_mass = inf", "end_effector_mass"),
     ("end_effector_mass = 0.25", "end_effector_mass = nan", "end_effector_mass"),
+    ("gravity = [0.0, 0.0]", "gravity = [0.0, 0.0]\nbase = 5", "base: expected the path of another TOML file"),
 ]
 
 

@@ -111,6 +111,16 @@ def test_without_dask_the_option_names_the_extra(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("flag, message", [(["--workers", "0"], "--workers: expected a whole number >= 1"),
+                                           (["--scheduler", " "], "--scheduler: expected an address")])
+def test_bad_cluster_flags(tmp_path, flag, message):
+    from hyriso_jax.cli import main
+
+    with pytest.raises(SystemExit, match=message):
+        main(["sweep", str(write_sweep(tmp_path)), "--out", str(tmp_path / "out"), *flag])
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("table, field", [
     ("[cluster]\nworkers = 0", "cluster.workers"),
     ("[cluster]\nworkers = 2\nscheduler = \"tcp://localhost:8786\"", "cluster: give one of"),

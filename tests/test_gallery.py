@@ -154,3 +154,33 @@ def test_the_committed_gallery_verdicts_follow_from_its_data():
                 assert c["verdict"] == theirs[k]["verdict"], (part, k)
                 assert c["conditions"] == pytest.approx(theirs[k]["conditions"], nan_ok=True), (part, k)
     assert res["parts"]["limits"]["sweep_claims"]["limits"]["verdict"] == "reproduced"
+
+
+def test_a_resumed_run_reads_nonfinite_metrics_back_as_numbers(tmp_path):
+    """summary.json holds inf/NaN as strings; a run read back has them as floats again, as a
+    fresh run has them (the claims compare numbers)."""
+    from hyriso_jax.runner import run_fingerprint
+
+    rc = load_run("extended/lines_adaptive_limits")
+    where = tmp_path / "run"
+    where.mkdir()
+    n = 5
+    q = np.tile(np.asarray(rc.scenario.q0), (n, 1))
+    np.savez(where / "trajectory.npz", t=np.linspace(0, 1, n), q=q, qd=np.zeros_like(q))
+    (where / "summary.json").write_text(json.dumps({"name": rc.name, "metrics": {
+        "status": 3, "status_name": "runaway", "final_error": "nan", "min_obstacle_distance": "inf"}}))
+    (where / "fingerprint.txt").write_text(run_fingerprint(rc))
+    m, arrays = G._run(where, rc, None)
+    assert np.isnan(m["final_error"]) and m["min_obstacle_distance"] == np.inf and m["status_name"] == "runaway"
+    assert arrays["shapes"].shape[0] == 8 and np.all(np.isfinite(arrays["shapes"]))
+
+
+def test_a_folder_with_another_sweep_is_refused_before_anything_runs(tmp_path):
+    from hyriso_jax.sweep import SweepError
+
+    man = tmp_path / "sweeps" / "lines_limits_pm20" / "manifest.json"
+    man.parent.mkdir(parents=True)
+    man.write_text(json.dumps({"fingerprint": "0" * 64}))
+    with pytest.raises(SweepError, match="holds a different sweep"):
+        G.gallery(tmp_path, parts=("limits",), samples=4, progress=False)
+    assert not (tmp_path / "runs").exists()
