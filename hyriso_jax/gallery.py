@@ -45,7 +45,7 @@ from .runner import (
     with_poses,
 )
 from .study import _claim, _ok, judge_a, judge_b, nominal_table, table_from_results
-from .sweep import SweepError, fingerprint, load_results, run_sweep
+from .sweep import check_sweep_folder, load_results, run_sweep
 
 PARTS = ("fig1", "vertical", "limits")
 FIG1_DESIGNS = ("RSRRSS_arc", "RRRRSS_arc")
@@ -106,24 +106,23 @@ def judge_limits(without: Mapping[str, Mapping[str, np.ndarray]], with_: Mapping
                   "stays within them and still tracks", cond, ev, "; ".join(parts))
 
 
-def _nominal_claims(part: str, m: Mapping[str, Mapping]) -> dict[str, dict]:
-    """The part's verdicts on its single runs (metrics ``m`` by output name)."""
+def _run_tables(part: str, m: Mapping[str, Mapping]) -> dict[str, dict]:
+    """The part's single runs (metrics ``m`` by output name) as the claims' tables of one sample
+    each, keyed as the part's sweeps are (``SWEEPS[part]``); runs not in ``m`` are left out."""
     if part == "vertical":
-        out = {}
-        for plane in PLANES:
-            pre = "circle" if plane == "horizontal" else "vertical_circle"
-            t = lambda d: nominal_table(m, {c: f"{pre}_{c}{d}" for c in CONTROLLERS})  # noqa: E731
-            out[f"{plane} (a)"] = judge_a(t(""))
-            if f"{pre}_adaptive_disturbed" in m:
-                out[f"{plane} (b)"] = judge_b(t(""), t("_disturbed"))
-        return out
-    if part == "limits":
-        return {"limits": judge_limits(nominal_table(m, {c: f"lines_{c}_limits" for c in CONTROLLERS}),
-                                       nominal_table(m, {c: f"lines_{c}_limits_subtask" for c in CONTROLLERS}))}
-    return {}
+        names = {f"{plane}{d}": Path(tpl).name.format(c="{c}", d=d) for plane, tpl in PLANES.items()
+                 for d in ("", "_disturbed")}
+    elif part == "limits":
+        names = {k: Path(tpl).name for k, tpl in LIMIT_RUNS.items()}
+    else:
+        names = {}
+    return {k: nominal_table(m, {c: n.format(c=c) for c in CONTROLLERS}) for k, n in names.items()
+            if n.format(c=CONTROLLERS[0]) in m}
 
 
-def _sweep_claims(part: str, tables: Mapping[str, Mapping]) -> dict[str, dict]:
+def _claims(part: str, tables: Mapping[str, Mapping]) -> dict[str, dict]:
+    """The part's verdicts from its tables (:func:`_run_tables`, or its sweeps'); claim (b) only
+    where the disturbed tables are there."""
     if part == "vertical":
         return {f"{plane} (a)": judge_a(tables[plane]) for plane in PLANES} | {
             f"{plane} (b)": judge_b(tables[plane], tables[f"{plane}_disturbed"]) for plane in PLANES
@@ -199,19 +198,22 @@ def _figures(out: Path, part: str, runs: Mapping[str, RunConfig], arrays: Mappin
     return written
 
 
-def _sweep_config(name: str, samples: int, quick: bool):
-    """A gallery sweep: the shipped config with ``samples`` plants in chunks of min(samples, 16)."""
-    cfg = load_sweep(name, samples=samples, chunk=min(samples, 16))
-    return dataclasses.replace(cfg, run=shortened(cfg.run, QUICK_HORIZON)) if quick else cfg
-
-
-def _sweep_part(out: Path, part: str, samples: int, quick: bool, progress: bool, programs) -> dict:
-    """Run (or resume) the part's sweeps into ``out/sweeps/NAME``; their tables and summaries."""
-    tables, summaries = {}, {}
-    for key, cfg_name in SWEEPS[part].items():
+def _sweep_configs(part: str, samples: int, quick: bool) -> dict:
+    """The part's sweeps: the shipped configs with ``samples`` plants in chunks of min(samples, 16)
+    (``quick``: on the quick horizon, without the disturbed ones)."""
+    out = {}
+    for key, name in SWEEPS[part].items():
         if quick and key.endswith("_disturbed"):
             continue
-        cfg = _sweep_config(cfg_name, samples, quick)
+        cfg = load_sweep(name, samples=samples, chunk=min(samples, 16))
+        out[key] = dataclasses.replace(cfg, run=shortened(cfg.run, QUICK_HORIZON)) if quick else cfg
+    return out
+
+
+def _sweep_part(out: Path, part: str, cfgs: Mapping, progress: bool, programs) -> dict:
+    """Run (or resume) the part's sweeps into ``out/sweeps/NAME``; their tables and summaries."""
+    tables, summaries = {}, {}
+    for key, cfg in cfgs.items():
         where = out / "sweeps" / cfg.name
         summaries[key] = run_sweep(cfg, where, progress=progress, programs=programs)
         tables[key] = table_from_results(load_results(where), list(cfg.controllers))
@@ -235,15 +237,10 @@ def gallery(out: str | Path, parts: Sequence[str] = PARTS, samples: int = 64, qu
         raise ValueError(f"gallery samples: expected a whole number >= 0, got {samples!r}")
     all_runs = load_gallery_runs(parts, quick)  # raises before any output is written
     out = Path(out)
-    if samples:  # every sweep config valid, and no sweep folder holding another sweep (before anything runs)
-        for part in all_runs:
-            for key, cfg_name in SWEEPS[part].items():
-                cfg = _sweep_config(cfg_name, samples, quick)
-                man = out / "sweeps" / cfg.name / "manifest.json"
-                if not (quick and key.endswith("_disturbed")) and man.is_file() and \
-                        json.loads(man.read_text()).get("fingerprint") != fingerprint(cfg):
-                    raise SweepError(f"{man.parent}: holds a different sweep (other --samples, or --quick against a full "
-                                     "run); use another --out folder or delete this one")
+    sweeps = {part: _sweep_configs(part, samples, quick) if samples else {} for part in all_runs}
+    for cfgs in sweeps.values():  # no sweep folder holding another sweep (before anything runs)
+        for cfg in cfgs.values():
+            check_sweep_folder(cfg, out / "sweeps" / cfg.name)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     bar = None
@@ -259,10 +256,11 @@ def gallery(out: str | Path, parts: Sequence[str] = PARTS, samples: int = 64, qu
             if bar is not None:
                 bar.set_postfix_str(f"{name}: {metrics[name]['status_name']}")
                 bar.update()
-        entry = {"metrics": metrics, "figures": _figures(out, part, runs, arrays), "claims": _nominal_claims(part, metrics)}
+        entry = {"metrics": metrics, "figures": _figures(out, part, runs, arrays),
+                 "claims": _claims(part, _run_tables(part, metrics))}
         if samples:
-            sw = _sweep_part(out, part, samples, quick, progress, programs)
-            entry["sweep_claims"] = _sweep_claims(part, sw["tables"])
+            sw = _sweep_part(out, part, sweeps[part], progress, programs)
+            entry["sweep_claims"] = _claims(part, sw["tables"])
             entry["sweeps"] = sw["summaries"]
         result["parts"][part] = entry
     if bar is not None:

@@ -154,11 +154,13 @@ def with_poses(arrays: dict[str, np.ndarray], scenario: Scenario, valid: np.ndar
     return arrays
 
 
-def hash_tree(h, obj) -> None:
-    """Feed a pytree into the :mod:`hashlib` object ``h``: its array structure, the ``repr`` of
-    its static part, and each array leaf's dtype, shape and bytes (every number counts)."""
+def hash_tree(h, obj, structure: bool = True) -> None:
+    """Feed a pytree into the :mod:`hashlib` object ``h``: its array structure (unless
+    ``structure`` is False: the tuning fingerprint, as it was before this function), the ``repr``
+    of its static part, and each array leaf's dtype, shape and bytes (every number counts)."""
     arrays, static = eqx.partition(obj, eqx.is_array)
-    h.update(str(jax.tree.structure(arrays)).encode())
+    if structure:
+        h.update(str(jax.tree.structure(arrays)).encode())
     h.update(repr(static).encode())
     for leaf in jax.tree.leaves(arrays):
         a = np.asarray(leaf)

@@ -180,29 +180,31 @@ def _record(manifest: dict) -> dict:
     return json.loads(json.dumps(rec))
 
 
-def _prepare(out: Path, cfg: SweepConfig, upgrade: bool = False) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "chunks").mkdir(exist_ok=True)
-    fp = fingerprint(cfg)
-    man_path = out / "manifest.json"
-    manifest = {
-        "version": MANIFEST_VERSION, "name": cfg.name, "fingerprint": fp, "config": to_jsonable(cfg.raw),
+def _manifest(cfg: SweepConfig) -> dict:
+    return {
+        "version": MANIFEST_VERSION, "name": cfg.name, "fingerprint": fingerprint(cfg), "config": to_jsonable(cfg.raw),
         "samples": cfg.samples, "chunk": cfg.chunk, "seed": cfg.seed, "controllers": list(cfg.controllers),
         "solvers": resolved_solvers(cfg), "layout": resolved_layout(cfg), "parameter_names": list(cfg.run.scenario.plant.parameter_names()),
     }
+
+
+def check_sweep_folder(cfg: SweepConfig, out: str | Path, upgrade: bool = False) -> str:
+    """Whether ``out`` can hold the sweep ``cfg``, writing nothing: ``"new"`` (no manifest yet),
+    ``"same"`` (its manifest records this sweep) or ``"upgrade"`` (begun by an earlier version
+    with the same record, and ``upgrade`` asked for); else a :class:`SweepError` saying why."""
+    out = Path(out)
+    man_path = out / "manifest.json"
     if not man_path.exists():
-        atomic_write_text(man_path, json.dumps(manifest, indent=2))
-        return manifest
-    old = json.loads(man_path.read_text())
-    if old.get("fingerprint") == fp:
-        return manifest
+        return "new"
+    manifest, old = _manifest(cfg), json.loads(man_path.read_text())
+    if old.get("fingerprint") == manifest["fingerprint"]:
+        return "same"
     legacy = old.get("version", 1) < MANIFEST_VERSION
     old_rec, new_rec = _record(old), _record(manifest)
     # a field an older manifest did not record yet (e.g. the solvers) is not compared
     if legacy and all(old_rec[k] == new_rec[k] for k in old_rec if k in old or k == "layout"):
         if upgrade:
-            atomic_write_text(man_path, json.dumps(dict(manifest, upgraded_from=old), indent=2))
-            return manifest
+            return "upgrade"
         raise SweepError(
             f"{out}: was begun by an earlier version of hyriso_jax (manifest version {old.get('version')}), whose "
             "fingerprint this version cannot recompute. Its record (config, samples, chunk, seed, controllers, solvers, "
@@ -212,6 +214,20 @@ def _prepare(out: Path, cfg: SweepConfig, upgrade: bool = False) -> dict:
     raise SweepError(
         f"{out}: holds a different sweep ({old.get('name')!r}: its config, samples, chunk or seed differ, "
         "or the solver or layout that \"auto\" stands for); use another --out folder or delete this one")
+
+
+def _prepare(out: Path, cfg: SweepConfig, upgrade: bool = False) -> dict:
+    state = check_sweep_folder(cfg, out, upgrade)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "chunks").mkdir(exist_ok=True)
+    manifest = _manifest(cfg)
+    man_path = out / "manifest.json"
+    if state == "new":
+        atomic_write_text(man_path, json.dumps(manifest, indent=2))
+    elif state == "upgrade":
+        old = json.loads(man_path.read_text())
+        atomic_write_text(man_path, json.dumps(dict(manifest, upgraded_from=old), indent=2))
+    return manifest
 
 
 def compute_chunk(cfg: SweepConfig, out: str | Path, start: int, stop: int,

@@ -53,7 +53,7 @@ from .objective import (  # noqa: F401
     solve_costs,
 )
 from .plotting import save_ecdf
-from .runner import RunConfig, atomic_write_bytes, atomic_write_text, remove_stale_temporaries, to_jsonable
+from .runner import RunConfig, atomic_write_bytes, atomic_write_text, hash_tree, remove_stale_temporaries, to_jsonable
 from .simulation import Scenario
 from .sweep import SweepConfig, load_results, run_sweep
 from .xla_flags import filter_jit
@@ -188,23 +188,15 @@ class TuneConfig:
                                    run_path=task.run_path, horizon=task.horizon, weight=1.0, scenarios=())
 
 
-def _hash_problem(h, problem) -> None:
-    arrays, static = eqx.partition(problem, eqx.is_array)
-    h.update(repr(static).encode())
-    for leaf in jax.tree.leaves(arrays):
-        a = np.asarray(leaf)
-        h.update(str((a.dtype, a.shape)).encode() + a.tobytes())
-
-
 def _fingerprint(cfg: TuneConfig) -> str:
     h = hashlib.sha256()
-    _hash_problem(h, cfg.problem)
+    hash_tree(h, cfg.problem, structure=False)  # (the bytes of earlier versions: folders resume)
     h.update(repr((cfg.optimizer, cfg.samples)).encode())
     if cfg.multi:
         h.update(repr(cfg.weight).encode())
         for t in cfg.scenarios:
             h.update(repr((t.name, t.samples, t.weight)).encode())
-            _hash_problem(h, t.problem)
+            hash_tree(h, t.problem, structure=False)
     return h.hexdigest()
 
 

@@ -137,7 +137,7 @@ def test_the_committed_gallery_verdicts_follow_from_its_data():
     assert set(res["parts"]) == set(G.PARTS) and res["samples"] == 64 and not res["quick"]
     for part, e in res["parts"].items():
         assert set(e["metrics"]) == set(G._run_names(part))
-        again = G._nominal_claims(part, e["metrics"])
+        again = G._claims(part, G._run_tables(part, e["metrics"]))
         tables = {}
         for key, cfg_name in G.SWEEPS[part].items():
             cfg = load_sweep(cfg_name, samples=64, chunk=16)
@@ -148,7 +148,7 @@ def test_the_committed_gallery_verdicts_follow_from_its_data():
             flat = load_results(folder)
             np.testing.assert_array_equal(flat["index"], np.arange(64))
             tables[key] = table_from_results(flat, list(cfg.controllers))
-        for mine, theirs in ((again, e["claims"]), (G._sweep_claims(part, tables), e.get("sweep_claims", {}))):
+        for mine, theirs in ((again, e["claims"]), (G._claims(part, tables), e.get("sweep_claims", {}))):
             assert set(mine) == set(theirs), part
             for k, c in mine.items():
                 assert c["verdict"] == theirs[k]["verdict"], (part, k)
