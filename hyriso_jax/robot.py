@@ -260,37 +260,58 @@ class Robot(eqx.Module):
 
     def parameter_names(self) -> tuple[str, ...]:
         """Every numeric parameter by name: lengths ``L1..``, physical values, gains."""
-        s = self.structure
-        return tuple(f"L{i + 1}" for i in range(s.n_links)) + s.param_names + s.group_names
+        return parameter_names(self)
 
     def parameters(self) -> dict[str, Array]:
         """A ``{name: value}`` view of :meth:`parameter_names` (for printing and configs)."""
-        s = self.structure
-        out = {f"L{i + 1}": self.lengths[..., i] for i in range(s.n_links)}
-        out.update({n: self.values[..., k] for k, n in enumerate(s.param_names)})
-        out.update({n: self.gains[..., g] for g, n in enumerate(s.group_names)})
-        return out
+        return named_parameters(self)
 
     def replace(self, **named: float | Array) -> Robot:
         """A copy with the named parameters (see :meth:`parameter_names`) replaced."""
-        s = self.structure
-        lengths, values, gains = self.lengths, self.values, self.gains
-        for name, val in named.items():
-            if name.startswith("L") and name[1:].isdigit() and 1 <= int(name[1:]) <= s.n_links:
-                lengths = lengths.at[..., int(name[1:]) - 1].set(val)
-            elif name in s.param_names:
-                values = values.at[..., s.param_names.index(name)].set(val)
-            elif name in s.group_names:
-                gains = gains.at[..., s.group_names.index(name)].set(val)
-            else:
-                raise RobotError(
-                    f"robot {s.name!r} has no parameter {name!r}; allowed: {', '.join(self.parameter_names())}"
-                )
-        return eqx.tree_at(lambda r: (r.lengths, r.values, r.gains), self, (lengths, values, gains))
+        return replace_parameters(self, named)
 
     def astype(self, dtype) -> Robot:
         """The same robot with every array leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
         return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
+
+    def describe(self) -> str:
+        """A human-readable summary (:func:`describe`)."""
+        return describe(self)
+
+
+# The named-parameter view shared by every robot type: ``structure`` (with ``name``, ``n_links``,
+# ``param_names``, ``group_names``) and the leaves ``lengths``, ``values`` and ``gains``.
+
+
+def parameter_names(robot) -> tuple[str, ...]:
+    """Every numeric parameter of ``robot`` by name: lengths ``L1..``, physical values, gains."""
+    s = robot.structure
+    return tuple(f"L{i + 1}" for i in range(s.n_links)) + s.param_names + s.group_names
+
+
+def named_parameters(robot) -> dict[str, Array]:
+    """``{name: value}`` over :func:`parameter_names` (a batch of robots: arrays over the batch)."""
+    s = robot.structure
+    out = {f"L{i + 1}": robot.lengths[..., i] for i in range(s.n_links)}
+    out.update({n: robot.values[..., k] for k, n in enumerate(s.param_names)})
+    out.update({n: robot.gains[..., g] for g, n in enumerate(s.group_names)})
+    return out
+
+
+def replace_parameters(robot, named: Mapping[str, float | Array]):
+    """A copy of ``robot`` with the named parameters (:func:`parameter_names`) replaced."""
+    s = robot.structure
+    lengths, values, gains = robot.lengths, robot.values, robot.gains
+    for name, val in named.items():
+        if name.startswith("L") and name[1:].isdigit() and 1 <= int(name[1:]) <= s.n_links:
+            lengths = lengths.at[..., int(name[1:]) - 1].set(val)
+        elif name in s.param_names:
+            values = values.at[..., s.param_names.index(name)].set(val)
+        elif name in s.group_names:
+            gains = gains.at[..., s.group_names.index(name)].set(val)
+        else:
+            raise RobotError(f"robot {s.name!r} has no parameter {name!r}; allowed: {', '.join(parameter_names(robot))}")
+    return eqx.tree_at(lambda r: (r.lengths, r.values, r.gains), robot, (lengths, values, gains))
 
 
 # ---------------------------------------------------------------------------------------------
