@@ -2,7 +2,8 @@
 ``hyriso_jax/configs/robots/*.toml``; a checkout's ``configs`` is a link to ``hyriso_jax/configs``).
 Those files are the one definition of each design: ``name``, ``groups`` (name → gain a_g),
 ``shared`` (name → value), ``end_effector_mass``, ``gravity`` and ``links`` (one table of
-:class:`~hyriso_jax.robot.LinkSpec` fields per link, from the base).
+:class:`~hyriso_jax.robot.LinkSpec` fields per link, from the base); a spatial design (``space =
+"spatial"``) has :class:`~hyriso_jax.spatial_robot.SpatialLinkSpec` fields and a 3-vector gravity.
 
 :func:`hyriso_jax.robot.builtin_robot` builds them with :func:`~hyriso_jax.robot.make_robot`.
 This module reads the files with :mod:`tomllib` and imports nothing from the package, so the
@@ -20,7 +21,7 @@ import tomllib
 from importlib.resources import files
 from pathlib import Path
 
-BUILTIN_NAMES = ("paper_2R2S", "RSRRSS", "RRRRSS")
+BUILTIN_NAMES = ("paper_2R2S", "RSRRSS", "RRRRSS", "spatial_2R2S")
 CONFIG_KINDS = ("paper", "robots", "sweeps", "tuning", "fig1", "extended")
 
 
@@ -39,7 +40,8 @@ def _read(name: str) -> dict:
     with (configs_dir() / "robots" / f"{name}.toml").open("rb") as fh:
         design = tomllib.load(fh)
     design.pop("description", None)  # documentation only
-    design.setdefault("gravity", (0.0, 0.0))
+    spatial = design.pop("space", "planar") == "spatial"
+    design.setdefault("gravity", (0.0, 0.0, 0.0) if spatial else (0.0, 0.0))
     return design
 
 

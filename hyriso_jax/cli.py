@@ -100,9 +100,8 @@ def _cpu_devices_per_core() -> None:
 
 def _cmd_describe(args) -> int:
     from .config import load_robot
-    from .robot import describe
 
-    print(describe(load_robot(args.robot)))
+    print(load_robot(args.robot).describe())
     return 0
 
 

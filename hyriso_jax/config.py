@@ -30,6 +30,7 @@ from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, m
 from .runner import RunConfig, with_horizon
 from .simulation import Scenario, SolverConfig
 from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
+from .spatial_robot import SpatialLinkSpec, SpatialRobot, make_spatial_robot
 from .subtasks import JointCentring, JointLimits, ObstacleAvoidance
 from .sweep import MAX_SAMPLES, SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
@@ -64,14 +65,21 @@ def _check_keys(where: str, table: Mapping[str, Any], allowed: set[str], require
 
 
 _LINK_KEYS = {f.name for f in LinkSpec.__dataclass_fields__.values()}
-_ROBOT_KEYS = {"name", "description", "links", "groups", "shared", "end_effector_mass", "gravity"}
+_SPATIAL_LINK_KEYS = {f.name for f in SpatialLinkSpec.__dataclass_fields__.values()}
+_ROBOT_KEYS = {"name", "description", "links", "groups", "shared", "end_effector_mass", "gravity", "space"}
+SPACES = ("planar", "spatial")  # a robot file's ``space``: the planar model, or the spatial one
 
 
-def robot_from_dict(data: Mapping[str, Any], source: str = "<robot>") -> Robot:
-    """Build a robot from a parsed TOML table (see ``configs/robots/*.toml`` for the format).
+def robot_from_dict(data: Mapping[str, Any], source: str = "<robot>") -> Robot | SpatialRobot:
+    """Build a robot from a parsed TOML table (see ``configs/robots/*.toml`` for the format):
+    a planar :class:`~hyriso_jax.robot.Robot`, or with ``space = "spatial"`` a
+    :class:`~hyriso_jax.spatial_robot.SpatialRobot`.
 
     ``source`` names the file in error messages.
     """
+    space = data.get("space", "planar")
+    if space not in SPACES:
+        raise ConfigError(f"{source}: space: unknown {space!r}; allowed: {list(SPACES)}")
     if "builtin" in data:
         _check_keys(source, data, {"builtin"})
         try:
@@ -87,11 +95,22 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "<robot>") -> Robot:
         where = f"{source}: links[{i}]"
         if not isinstance(ln, dict):
             raise ConfigError(f"{where}: expected a table")
-        _check_keys(where, ln, _LINK_KEYS, {"kind", "joint", "length", "mass"})
-        links.append(LinkSpec(**ln))
+        if space == "spatial":
+            _check_keys(where, ln, _SPATIAL_LINK_KEYS, {"kind", "joint", "length", "mass"})
+            links.append(SpatialLinkSpec(**ln))
+        else:
+            _check_keys(where, ln, _LINK_KEYS, {"kind", "joint", "length", "mass"})
+            links.append(LinkSpec(**ln))
     groups = data["groups"]
     if not isinstance(groups, dict):
         raise ConfigError(f"{source}: groups: expected a table of group name = gain")
+    if space == "spatial":
+        try:
+            return make_spatial_robot(links, groups, end_effector_mass=data.get("end_effector_mass"),
+                                      shared=data.get("shared", {}), gravity=data.get("gravity", (0.0, 0.0, 0.0)),
+                                      name=data.get("name", Path(source).stem))
+        except RobotError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
     try:
         return make_robot(
             links,
@@ -105,9 +124,10 @@ def robot_from_dict(data: Mapping[str, Any], source: str = "<robot>") -> Robot:
         raise ConfigError(f"{source}: {exc}") from None
 
 
-def load_robot(path_or_name: str | Path) -> Robot:
+def load_robot(path_or_name: str | Path) -> Robot | SpatialRobot:
     """A robot from a TOML file, or a built-in by name (one of ``BUILTIN_ROBOTS``).  A robot file
-    may name a ``base = "other.toml"`` (relative to it) and override its keys, as run configs do."""
+    may name a ``base = "other.toml"`` (relative to it) and override its keys, as run configs do;
+    ``space = "spatial"`` makes it a spatial robot."""
     if isinstance(path_or_name, str) and path_or_name in BUILTIN_ROBOTS:
         return builtin_robot(path_or_name)
     path = packaged_config(path_or_name)
@@ -191,7 +211,11 @@ def _resolve_robot(spec, base_dir: Path, where: str):
         return builtin_robot(spec)
     for cand in (base_dir / spec, Path(spec)):
         if cand.is_file():
-            return robot_from_dict(read_run_toml(cand), str(cand))
+            robot = robot_from_dict(read_run_toml(cand), str(cand))
+            if isinstance(robot, SpatialRobot):
+                raise ConfigError(f"{where}: {str(cand)!r} is a spatial robot; the closed loop (run, sweep and tuning "
+                                  "configs) takes planar robots so far (the spatial model is in hyriso_jax.spatial_*)")
+            return robot
     raise ConfigError(f"{where}: {spec!r} is neither a built-in robot ({sorted(BUILTIN_ROBOTS)}) nor a robot TOML file")
 
 

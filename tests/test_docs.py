@@ -101,6 +101,7 @@ def _probe(fn, *args) -> set[str]:
     ("solver", "_SOLVER_KEYS"), ("sweep", "_SWEEP_KEYS"), ("uncertainty", "_UNC_KEYS"), ("tune", "_TUNE_KEYS"),
     ("gains", "_GAIN_KEYS"), ("objective", "_OBJ_KEYS"), ("optimizer", "_OPT_KEYS"),
     ("tune.solver", "_TUNE_SOLVER_KEYS"), ("scenarios", "_SCENARIO_KEYS"), ("cluster", "_CLUSTER_KEYS"),
+    ("links.spatial", "_SPATIAL_LINK_KEYS"),
 ])
 def test_documented_keys_equal_the_schema(cfg, tag, attr):
     code = set(getattr(cfg, attr))
@@ -112,7 +113,8 @@ def test_documented_keys_equal_the_schema(cfg, tag, attr):
 def test_every_key_table_is_checked():
     checked = {"robot", "links", "run", "controller", "solver", "sweep", "uncertainty", "tune", "gains", "objective",
                "optimizer", "tune.solver", "disturbance", "obstacles", "obstacles.points", "joint_limits", "joint_centring", "run.sweep",
-               "uncertainty.q0", "uncertainty.disturbance", "uncertainty.obstacles", "scenarios", "cluster"}
+               "uncertainty.q0", "uncertainty.disturbance", "uncertainty.obstacles", "scenarios", "cluster",
+               "links.spatial"}
     checked |= {f"reference.{k}" for k in ("circle", "waypoints", "setpoint", "paper_circle", "paper_lines")}
     assert {name for kind, name in TABLES if kind == "keys"} == checked
 

@@ -289,6 +289,9 @@ MODEL_IMPORTS = {
     "dynamics": {"_unrolled", "robot", "kinematics"},
     "parameters": {"_unrolled", "robot", "kinematics", "dynamics"},
     "solvers": {"_unrolled"},
+    "spatial_robot": {"builtin_robots", "robot"},
+    "spatial_kinematics": {"spatial_robot"},
+    "spatial_dynamics": {"dynamics", "spatial_kinematics", "spatial_robot"},
 }
 
 
