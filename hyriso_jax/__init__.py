@@ -33,7 +33,7 @@ _EXPORTS: dict[str, list[str]] = {
                    "resolve_solver", "simulate", "solve"],
     "solvers": ["ESDIRK5", "Adams", "Rodas4", "Tsit5"],
     "spatial_robot": ["SpatialLinkSpec", "SpatialRobot", "SpatialStructure", "make_spatial_robot", "planar_variables",
-                      "spatial_2r2s_robot", "spatial_from_planar", "spatial_theta"],
+                      "spatial_2r2s_robot", "spatial_from_planar"],
     "spatial_kinematics": ["SpatialFrames"],
     "spatial_dynamics": ["spatial_regressor"],
     "metrics": ["body_metrics", "run_metrics"],

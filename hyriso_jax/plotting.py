@@ -136,3 +136,45 @@ def save_ecdf(path: Path, series: Mapping[str, np.ndarray], xlabel: str, log: bo
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def draw_poses_3d(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | None = None, title=""):
+    """Draw a spatial robot's poses on a 3D axes (``projection="3d"``), in the style of
+    :func:`draw_poses`.
+
+    Args:
+        shapes: ``(k, n_links, m, 3)`` robot shapes at k instants (first = initial, last = final).
+        kinds: link kinds ("rigid"/"soft").
+        x: optional ``(T, 3)`` tip path.
+    """
+    k = shapes.shape[0]
+    for j in range(k):
+        color = "tab:blue" if j == 0 else ("purple" if j == k - 1 else "0.7")
+        for i, kind in enumerate(kinds):
+            lw = 3.0 if kind == "rigid" else 1.8
+            ax.plot(shapes[j, i, :, 0], shapes[j, i, :, 1], shapes[j, i, :, 2], color=color, lw=lw)
+    if x is not None:
+        ax.plot(x[:, 0], x[:, 1], x[:, 2], color="green", lw=1.2, label="tip")
+    ax.plot([0], [0], [0], "ks", ms=6)
+    pts = shapes.reshape(-1, 3)
+    half = 0.5 * float(np.max(np.ptp(pts, axis=0))) + 1e-9
+    mid = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
+def save_spatial_poses(path: Path, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | None = None,
+                       title="") -> Path:
+    """Write :func:`draw_poses_3d` of one motion to ``path`` (PNG)."""
+    fig = Figure(figsize=(5.5, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    draw_poses_3d(ax, shapes, kinds, x, title)
+    fig.savefig(path, dpi=110)
+    return Path(path)

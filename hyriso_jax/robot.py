@@ -614,10 +614,11 @@ def make_robot(
     return Robot(structure, arr(chain.lengths), arr(table.values), arr(gains), arr(grav))
 
 
-def theta(robot: Robot) -> Float[Array, " beta"]:
+def theta(robot) -> Float[Array, " beta"]:
     """Θ₂ of ``robot``'s physical parameters (eq. 2): entry (φ_k, g) of
     ``structure.theta_layout`` is ``φ_k / a_g``.  Works for a batch of robots (leading axes on
-    the leaves; the result is ``(..., β)``); a sampled plant gives its true Θ₂."""
+    the leaves; the result is ``(..., β)``) and for a planar or a spatial robot
+    (:class:`~hyriso_jax.spatial_robot.SpatialRobot`); a sampled plant gives its true Θ₂."""
     s = robot.structure
     k = np.array([k for k, _ in s.theta_layout], dtype=int)
     g = np.array([g for _, g in s.theta_layout], dtype=int)

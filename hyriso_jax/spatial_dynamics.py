@@ -204,7 +204,7 @@ def inverse_dynamics(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array
 def spatial_regressor(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"],
                       a: Float[Array, " n"]) -> Float[Array, "n beta"]:
     """``(n, β)``: Y₂(q, q̇, v, a) with ``Y₂ Θ₂ = M₀ a + C₀ v + D₀ v + K₀ q + G₀`` (eq. 5),
-    columns in the order of ``structure.theta_layout`` (:func:`~hyriso_jax.spatial_robot.spatial_theta`)."""
+    columns in the order of ``structure.theta_layout`` (Θ₂: :func:`~hyriso_jax.robot.theta`)."""
     s = robot.structure
     W = parameter_forces(robot, q, qd, v, a)
     k = np.array([k for k, _ in s.theta_layout], dtype=int)

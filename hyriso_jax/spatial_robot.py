@@ -54,6 +54,7 @@ from .robot import (
     named_parameters,
     parameter_names,
     replace_parameters,
+    theta,
 )
 
 Number = float | int
@@ -259,7 +260,7 @@ class SpatialRobot(eqx.Module):
             lines.append(f"  link {i + 1}: {s.kinds[i]:5s} {s.joints[i]:8s} L={float(self.lengths[i]):g}  {' '.join(vs)}")
         lines.append("  parameters: " + ", ".join(f"{k}={float(v):g}" for k, v in self.parameters().items()))
         lines.append(f"  gravity: {np.asarray(self.gravity).tolist()}")
-        th = np.asarray(spatial_theta(self))
+        th = np.asarray(theta(self))
         lines.append("  Θ₂: " + ", ".join(f"{n}={v:g}" for n, v in zip(s.theta_names, th)))
         return "\n".join(lines)
 
@@ -399,15 +400,6 @@ def make_spatial_robot(
     )
     arr = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731  (float64 only under x64)
     return SpatialRobot(structure, arr(lengths), arr(table.values), arr(gains), arr(grav))
-
-
-def spatial_theta(robot: SpatialRobot) -> Float[Array, " beta"]:
-    """Θ₂ of a spatial robot (eq. 2): entry (φ_k, g) of ``structure.theta_layout`` is
-    ``φ_k / a_g``; a batch of robots gives ``(..., β)``."""
-    s = robot.structure
-    k = np.array([k for k, _ in s.theta_layout], dtype=int)
-    g = np.array([g for _, g in s.theta_layout], dtype=int)
-    return robot.values[..., k] / robot.gains[..., g]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """The scripts in examples/ run as a user would run them (a subprocess, from an empty folder
 outside the checkout) in their short form (``--quick``), and print what they promise.
 
-The four processes are started together when the module's first test asks for them (each
+The processes are started together when the module's first test asks for them (each
 compiles its own programs; the tuning one, a reverse-mode gradient through the adaptive loop,
 takes longest), and each test waits for its own.
 """
@@ -22,6 +22,7 @@ SCRIPTS = {
     "sweep_api": ["--out", "sweep_out"],
     "tune_two_gains": ["--out", "tune_out"],
     "new_controller": [],
+    "spatial_robot": [],
 }
 TIMEOUT = 1800  # seconds, per script (shared CPUs: the tuning compile alone takes minutes)
 
@@ -100,3 +101,14 @@ def test_new_controller_class(runs):
     m = re.search(r"^TaskPD: status 0, rms error (\S+) m", out, re.M)
     assert m, out[-2000:]
     assert float(m.group(1)) < 0.1
+
+
+def test_spatial_robot(runs):
+    out, cwd = _ok(runs, "spatial_robot")
+    assert "spatial robot 'spatial_2R2S': 4 links, α = 6 configuration variables, β = 11" in out  # describe()
+    m = re.search(r"^planar special case: max \|M_spatial - M_planar\| = (\S+)$", out, re.M)
+    assert m and float(m.group(1)) < 1e-12, out[-2000:]
+    m = re.search(r"^free swing over 1 s: (\d+) steps, relative energy drift (\S+)$", out, re.M)
+    assert m and int(m.group(1)) > 10 and float(m.group(2)) < 1e-8, out[-2000:]
+    png = cwd / "spatial_poses.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

@@ -135,7 +135,7 @@ def test_planar_robot_is_the_special_case(builder):
     out = np.setdiff1d(np.arange(sp.n_vars), idx)
     n = planar.n_vars
     cols = [sp.structure.theta_names.index(k) for k in planar.structure.theta_names]
-    np.testing.assert_array_equal(np.asarray(hj.spatial_theta(sp))[cols], np.asarray(hj.theta(planar)))
+    np.testing.assert_array_equal(np.asarray(hj.theta(sp))[cols], np.asarray(hj.theta(planar)))
     for k in range(3):
         q, qd, v, a = (RNG.normal(size=n) * (0 if k == 0 and j == 0 else 1) for j in range(4))
         emb = lambda x: jnp.zeros(sp.n_vars).at[idx].set(jnp.asarray(x))  # noqa: E731
@@ -225,7 +225,7 @@ def test_energy_conserved_without_damping_or_input():
 
 def test_regressor_times_theta_is_the_scaled_dynamics():
     """Y₂ Θ₂ = A⁻¹ (M a + C v + D v + K q + G) of the independent derivation."""
-    th = hj.spatial_theta(ROBOT)
+    th = hj.theta(ROBOT)
     gains = np.asarray(sd.actuator_gains(ROBOT))
     for q, qd in _states(2):
         v, a = jnp.asarray(RNG.normal(size=N)), jnp.asarray(RNG.normal(size=N))
