@@ -15,7 +15,8 @@ __version__ = "0.2.0"  # 0.2: controllers, references, subtasks, disturbances an
 
 # The public names, per submodule (edit a submodule's list when its exports change).
 _EXPORTS: dict[str, list[str]] = {
-    "robot": ["BUILTIN_ROBOTS", "LinkSpec", "Robot", "RobotError", "RobotStructure", "builtin_robot", "describe",
+    "robot": ["AbstractRobot", "BUILTIN_ROBOTS", "ChainStructure", "LinkSpec", "Robot", "RobotError", "RobotStructure",
+              "builtin_robot", "describe",
               "make_robot", "paper_robot", "rrrrss_robot", "rsrrss_robot", "stack_robots"],
     "kinematics": ["BodyKinematics", "ChainKinematics", "body_kinematics", "chain_kinematics", "body_points",
                    "chord_factor", "link_distances", "link_frames", "link_orientation", "link_point", "link_points", "tip_jacobian",

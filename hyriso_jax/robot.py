@@ -17,8 +17,7 @@ stiffness ``k3..``.  A value given as a name of a *shared* parameter (e.g. the p
 ``k`` and ``d``) makes several links use one entry.  Actuator gains are named by their group.
 """
 
-from __future__ import annotations
-
+import abc
 import dataclasses
 import functools
 from collections.abc import Mapping, Sequence
@@ -27,6 +26,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from equinox import AbstractVar
 from jaxtyping import Array, Float
 
 from . import builtin_robots as _designs
@@ -68,8 +68,37 @@ class LinkSpec:
     mass_model: str | None = None
 
 
+class ChainStructure:
+    """What every robot structure derives from its fields ``kinds``, ``var_group``,
+    ``group_names``, ``param_names`` and ``theta_layout``: the sizes and Θ₂'s names (shared by
+    :class:`RobotStructure` and :class:`~hyriso_jax.spatial_robot.SpatialStructure`)."""
+
+    @property
+    def n_links(self) -> int:
+        return len(self.kinds)
+
+    @property
+    def n_vars(self) -> int:
+        """α, the number of configuration variables."""
+        return len(self.var_group)
+
+    @property
+    def n_groups(self) -> int:
+        return len(self.group_names)
+
+    @property
+    def n_theta(self) -> int:
+        """β, the length of Θ₂."""
+        return len(self.theta_layout)
+
+    @functools.cached_property
+    def theta_names(self) -> tuple[str, ...]:
+        """``"φ/a_g"`` for every entry of Θ₂, in the order of ``theta_layout``."""
+        return tuple(f"{self.param_names[k]}/{self.group_names[g]}" for k, g in self.theta_layout)
+
+
 @dataclasses.dataclass(frozen=True, repr=False)
-class RobotStructure:
+class RobotStructure(ChainStructure):
     """The static (hashable) part of a robot: what decides shapes and traced code.
 
     Index tuples hold ``-1`` where an entry does not exist.  ``arc_mass`` marks the soft links
@@ -100,19 +129,6 @@ class RobotStructure:
         return f"{type(self).__qualname__}(" + ", ".join(f"{k}={getattr(self, k)!r}" for k in fields) + ")"
 
     # ---- derived static data -------------------------------------------------------------
-    @property
-    def n_links(self) -> int:
-        return len(self.kinds)
-
-    @property
-    def n_vars(self) -> int:
-        """α, the number of configuration variables."""
-        return len(self.var_group)
-
-    @property
-    def n_groups(self) -> int:
-        return len(self.group_names)
-
     @functools.cached_property
     def arc_links(self) -> tuple[int, ...]:
         """The soft links with arc mass, in chain order (their centroids' offsets from the chord
@@ -180,15 +196,6 @@ class RobotStructure:
             out.extend((k, g) for g in groups)
         return tuple(out)
 
-    @property
-    def n_theta(self) -> int:
-        """β, the length of Θ₂."""
-        return len(self.theta_layout)
-
-    @functools.cached_property
-    def theta_names(self) -> tuple[str, ...]:
-        return tuple(f"{self.param_names[k]}/{self.group_names[g]}" for k, g in self.theta_layout)
-
     @functools.cached_property
     def soft_vars(self) -> tuple[int, ...]:
         return tuple(v for v in self.bend_var if v >= 0)
@@ -233,8 +240,75 @@ class RobotStructure:
         return W
 
 
-class Robot(eqx.Module):
-    """A HyRiSo robot: static structure plus array parameters (all pytree leaves).
+class AbstractRobot(eqx.Module):
+    """A serial chain: a static structure (a :class:`ChainStructure`) plus array parameters, all
+    pytree leaves.  The final subclasses are the planar :class:`Robot` and the spatial
+    :class:`~hyriso_jax.spatial_robot.SpatialRobot`; what they share is here.
+
+    Attributes:
+        structure: static description (hashable; not a leaf).
+        lengths: ``Float[Array, "n_links"]`` link lengths [m].
+        values: ``Float[Array, "n_params"]`` physical parameters, named by ``structure.param_names``.
+        gains: ``Float[Array, "n_groups"]`` actuator gains a_g (τ = A p).
+        gravity: the gravity vector [m/s²], 2 entries (planar) or 3 (spatial).
+    """
+
+    structure: AbstractVar[ChainStructure]
+    lengths: AbstractVar[Float[Array, " n_links"]]
+    values: AbstractVar[Float[Array, " n_params"]]
+    gains: AbstractVar[Float[Array, " n_groups"]]
+    gravity: AbstractVar[Float[Array, " dim"]]
+
+    @property
+    def n_vars(self) -> int:
+        return self.structure.n_vars
+
+    @property
+    def name(self) -> str:
+        return self.structure.name
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """Every numeric parameter by name: lengths ``L1..``, physical values, gains."""
+        s = self.structure
+        return tuple(f"L{i + 1}" for i in range(s.n_links)) + s.param_names + s.group_names
+
+    def parameters(self) -> dict[str, Array]:
+        """A ``{name: value}`` view of :meth:`parameter_names` (for printing and configs; a batch
+        of robots gives arrays over the batch)."""
+        s = self.structure
+        out = {f"L{i + 1}": self.lengths[..., i] for i in range(s.n_links)}
+        out.update({n: self.values[..., k] for k, n in enumerate(s.param_names)})
+        out.update({n: self.gains[..., g] for g, n in enumerate(s.group_names)})
+        return out
+
+    def replace(self, **named: float | Array):
+        """A copy with the named parameters (see :meth:`parameter_names`) replaced."""
+        s = self.structure
+        lengths, values, gains = self.lengths, self.values, self.gains
+        for name, val in named.items():
+            if name.startswith("L") and name[1:].isdigit() and 1 <= int(name[1:]) <= s.n_links:
+                lengths = lengths.at[..., int(name[1:]) - 1].set(val)
+            elif name in s.param_names:
+                values = values.at[..., s.param_names.index(name)].set(val)
+            elif name in s.group_names:
+                gains = gains.at[..., s.group_names.index(name)].set(val)
+            else:
+                raise RobotError(
+                    f"robot {s.name!r} has no parameter {name!r}; allowed: {', '.join(self.parameter_names())}"
+                )
+        return eqx.tree_at(lambda r: (r.lengths, r.values, r.gains), self, (lengths, values, gains))
+
+    def astype(self, dtype):
+        """The same robot with every array leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
+        return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
+
+    @abc.abstractmethod
+    def describe(self) -> str:
+        """A human-readable summary (links, variables, parameters, Θ₂)."""
+
+
+class Robot(AbstractRobot):
+    """A planar HyRiSo robot: static structure plus array parameters (all pytree leaves).
 
     Attributes:
         structure: static description (hashable; not a leaf).
@@ -250,68 +324,9 @@ class Robot(eqx.Module):
     gains: Float[Array, " n_groups"]
     gravity: Float[Array, " 2"]
 
-    @property
-    def n_vars(self) -> int:
-        return self.structure.n_vars
-
-    @property
-    def name(self) -> str:
-        return self.structure.name
-
-    def parameter_names(self) -> tuple[str, ...]:
-        """Every numeric parameter by name: lengths ``L1..``, physical values, gains."""
-        return parameter_names(self)
-
-    def parameters(self) -> dict[str, Array]:
-        """A ``{name: value}`` view of :meth:`parameter_names` (for printing and configs)."""
-        return named_parameters(self)
-
-    def replace(self, **named: float | Array) -> Robot:
-        """A copy with the named parameters (see :meth:`parameter_names`) replaced."""
-        return replace_parameters(self, named)
-
-    def astype(self, dtype) -> Robot:
-        """The same robot with every array leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
-        return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
-
     def describe(self) -> str:
         """A human-readable summary (:func:`describe`)."""
         return describe(self)
-
-
-# The named-parameter view shared by every robot type: ``structure`` (with ``name``, ``n_links``,
-# ``param_names``, ``group_names``) and the leaves ``lengths``, ``values`` and ``gains``.
-
-
-def parameter_names(robot) -> tuple[str, ...]:
-    """Every numeric parameter of ``robot`` by name: lengths ``L1..``, physical values, gains."""
-    s = robot.structure
-    return tuple(f"L{i + 1}" for i in range(s.n_links)) + s.param_names + s.group_names
-
-
-def named_parameters(robot) -> dict[str, Array]:
-    """``{name: value}`` over :func:`parameter_names` (a batch of robots: arrays over the batch)."""
-    s = robot.structure
-    out = {f"L{i + 1}": robot.lengths[..., i] for i in range(s.n_links)}
-    out.update({n: robot.values[..., k] for k, n in enumerate(s.param_names)})
-    out.update({n: robot.gains[..., g] for g, n in enumerate(s.group_names)})
-    return out
-
-
-def replace_parameters(robot, named: Mapping[str, float | Array]):
-    """A copy of ``robot`` with the named parameters (:func:`parameter_names`) replaced."""
-    s = robot.structure
-    lengths, values, gains = robot.lengths, robot.values, robot.gains
-    for name, val in named.items():
-        if name.startswith("L") and name[1:].isdigit() and 1 <= int(name[1:]) <= s.n_links:
-            lengths = lengths.at[..., int(name[1:]) - 1].set(val)
-        elif name in s.param_names:
-            values = values.at[..., s.param_names.index(name)].set(val)
-        elif name in s.group_names:
-            gains = gains.at[..., s.group_names.index(name)].set(val)
-        else:
-            raise RobotError(f"robot {s.name!r} has no parameter {name!r}; allowed: {', '.join(parameter_names(robot))}")
-    return eqx.tree_at(lambda r: (r.lengths, r.values, r.gains), robot, (lengths, values, gains))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -553,6 +568,17 @@ def _check_variables(group_names: tuple[str, ...], var_group: list[int]) -> None
         raise RobotError("links: the robot has no configuration variable (all joints fixed and all links rigid)")
 
 
+def begin_chain(links: Sequence, groups: Mapping[str, float], shared: Mapping[str, float] | None):
+    """``(group names, gains, parameter table)`` of a chain about to be built: at least one link,
+    valid groups and shared values (for :func:`make_robot` and the spatial ``make_spatial_robot``)."""
+    shared = dict(shared or {})
+    if not links:
+        raise RobotError("links: at least one link is required")
+    group_names, gains = _check_groups(groups)
+    _check_shared(shared)
+    return group_names, gains, _ParameterTable(shared)
+
+
 def make_robot(
     links: Sequence[LinkSpec],
     groups: Mapping[str, float],
@@ -579,14 +605,8 @@ def make_robot(
     Raises:
         RobotError: naming the offending field (``links[2].stiffness`` …) and what is allowed.
     """
-    shared = dict(shared or {})
-    if not links:
-        raise RobotError("links: at least one link is required")
-    group_names, gains = _check_groups(groups)
-    _check_shared(shared)
+    group_names, gains, table = begin_chain(links, groups, shared)
     grav = _check_gravity(gravity)
-
-    table = _ParameterTable(shared)
     chain = _walk_links(links, group_names, table)
     ee_idx = -1 if end_effector_mass is None else table.add("end_effector_mass", "m*", end_effector_mass, positive=False)
     damping_idx, stiffness_idx = _add_soft_parameters(links, table)

@@ -33,7 +33,6 @@ import functools
 from collections.abc import Mapping, Sequence
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -42,18 +41,17 @@ from . import builtin_robots as _designs
 from .robot import (
     JOINT_TYPES,
     LINK_KINDS,
+    AbstractRobot,
+    ChainStructure,
     ParamValue,
     Robot,
     RobotError,
+    _add_soft_parameters,
     _check_finite,
-    _check_groups,
     _check_number,
-    _check_shared,
+    _check_variables,
     _group_index,
-    _ParameterTable,
-    named_parameters,
-    parameter_names,
-    replace_parameters,
+    begin_chain,
     theta,
 )
 
@@ -89,7 +87,7 @@ class SpatialLinkSpec:
 
 
 @dataclasses.dataclass(frozen=True)
-class SpatialStructure:
+class SpatialStructure(ChainStructure):
     """The static (hashable) part of a spatial robot: what decides shapes and traced code.
 
     Index tuples hold ``-1`` where an entry does not exist; ``bend_var`` holds per link the q
@@ -113,19 +111,6 @@ class SpatialStructure:
     damping_idx: tuple[int, ...]
     stiffness_idx: tuple[int, ...]
     ee_idx: int
-
-    @property
-    def n_links(self) -> int:
-        return len(self.kinds)
-
-    @property
-    def n_vars(self) -> int:
-        """α, the number of configuration variables."""
-        return len(self.var_group)
-
-    @property
-    def n_groups(self) -> int:
-        return len(self.group_names)
 
     def own_vars(self, link: int) -> tuple[int, ...]:
         """The q indices of ``link`` itself: its joint angle, then its θx, θy."""
@@ -189,22 +174,13 @@ class SpatialStructure:
             out.extend((k, g) for g in sorted({self.var_group[j] for j in reach[k]}))
         return tuple(out)
 
-    @property
-    def n_theta(self) -> int:
-        """β, the length of Θ₂."""
-        return len(self.theta_layout)
-
-    @functools.cached_property
-    def theta_names(self) -> tuple[str, ...]:
-        return tuple(f"{self.param_names[k]}/{self.group_names[g]}" for k, g in self.theta_layout)
-
     @functools.cached_property
     def soft_vars(self) -> tuple[int, ...]:
         """The bending variables, θx and θy of every soft segment in chain order."""
         return tuple(v for pair in self.bend_var for v in pair if v >= 0)
 
 
-class SpatialRobot(eqx.Module):
+class SpatialRobot(AbstractRobot):
     """A spatial HyRiSo robot: static structure plus array parameters (all pytree leaves).
 
     Attributes:
@@ -220,30 +196,6 @@ class SpatialRobot(eqx.Module):
     values: Float[Array, " n_params"]
     gains: Float[Array, " n_groups"]
     gravity: Float[Array, " 3"]
-
-    @property
-    def n_vars(self) -> int:
-        return self.structure.n_vars
-
-    @property
-    def name(self) -> str:
-        return self.structure.name
-
-    def parameter_names(self) -> tuple[str, ...]:
-        """Every numeric parameter by name: lengths ``L1..``, physical values, gains."""
-        return parameter_names(self)
-
-    def parameters(self) -> dict[str, Array]:
-        """A ``{name: value}`` view of :meth:`parameter_names`."""
-        return named_parameters(self)
-
-    def replace(self, **named: float | Array) -> SpatialRobot:
-        """A copy with the named parameters (see :meth:`parameter_names`) replaced."""
-        return replace_parameters(self, named)
-
-    def astype(self, dtype) -> SpatialRobot:
-        """The same robot with every array leaf cast to ``dtype``."""
-        return jax.tree.map(lambda x: jnp.asarray(x, dtype), self)
 
     def describe(self) -> str:
         """A human-readable summary (links, joint axes, variables, parameters, Θ₂)."""
@@ -334,13 +286,8 @@ def make_spatial_robot(
     Raises:
         RobotError: naming the offending field (``links[1].axis`` …) and what is allowed.
     """
-    shared = dict(shared or {})
-    if not links:
-        raise RobotError("links: at least one link is required")
-    group_names, gains = _check_groups(groups)
-    _check_shared(shared)
+    group_names, gains, table = begin_chain(links, groups, shared)
     grav = _check_gravity(gravity)
-    table = _ParameterTable(shared)
     kinds, joints, axes, lengths = [], [], [], []
     joint_var, bend_var, var_group = [], [], []
     motor_idx, mass_idx, inertia_idx, axial_idx = [], [], [], []
@@ -376,27 +323,14 @@ def make_spatial_robot(
         axial_idx.append(table.add(f"{f}.axial_inertia", f"Ia{i + 1}", ln.axial_inertia, positive=False)
                          if has_axial else -1)
     ee_idx = -1 if end_effector_mass is None else table.add("end_effector_mass", "m*", end_effector_mass, positive=False)
-    soft_idx = {}
-    for fld in ("damping", "stiffness"):
-        idx = [-1] * len(links)
-        for i, ln in enumerate(links):
-            if ln.kind == "soft":
-                val = getattr(ln, fld)
-                if val is None:
-                    raise RobotError(f"links[{i}].{fld}: missing; a soft segment needs its bending {fld} (>= 0)")
-                idx[i] = table.add(f"links[{i}].{fld}", f"{fld[0]}{i + 1}", val, positive=False)
-        soft_idx[fld] = tuple(idx)
+    damping_idx, stiffness_idx = _add_soft_parameters(links, table)
     table.check_complete()
-    if len(set(var_group)) != len(group_names):
-        unused = [g for k, g in enumerate(group_names) if k not in var_group]
-        raise RobotError(f"groups: {unused} actuate no configuration variable; remove them")
-    if not var_group:
-        raise RobotError("links: the robot has no configuration variable (all joints fixed and all links rigid)")
+    _check_variables(group_names, var_group)
     structure = SpatialStructure(
         name=name, kinds=tuple(kinds), joints=tuple(joints), axes=tuple(axes), joint_var=tuple(joint_var),
         bend_var=tuple(bend_var), var_group=tuple(var_group), group_names=group_names, param_names=tuple(table.names),
         mass_idx=tuple(mass_idx), inertia_idx=tuple(inertia_idx), axial_idx=tuple(axial_idx),
-        motor_idx=tuple(motor_idx), damping_idx=soft_idx["damping"], stiffness_idx=soft_idx["stiffness"], ee_idx=ee_idx,
+        motor_idx=tuple(motor_idx), damping_idx=tuple(damping_idx), stiffness_idx=tuple(stiffness_idx), ee_idx=ee_idx,
     )
     arr = lambda x: jnp.asarray(np.asarray(x, dtype=float))  # noqa: E731  (float64 only under x64)
     return SpatialRobot(structure, arr(lengths), arr(table.values), arr(gains), arr(grav))
