@@ -93,6 +93,7 @@ nav:
       - hyriso_jax.spatial_robot: api/spatial_robot.md
       - hyriso_jax.spatial_kinematics: api/spatial_kinematics.md
       - hyriso_jax.spatial_dynamics: api/spatial_dynamics.md
+      - hyriso_jax.plant: api/plant.md
       - hyriso_jax.references: api/references.md
       - hyriso_jax.subtasks: api/subtasks.md
       - hyriso_jax.disturbances: api/disturbances.md

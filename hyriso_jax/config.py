@@ -213,8 +213,8 @@ def _resolve_robot(spec, base_dir: Path, where: str):
         if cand.is_file():
             robot = robot_from_dict(read_run_toml(cand), str(cand))
             if isinstance(robot, SpatialRobot):
-                raise ConfigError(f"{where}: {str(cand)!r} is a spatial robot; the closed loop (run, sweep and tuning "
-                                  "configs) takes planar robots so far (the spatial model is in hyriso_jax.spatial_*)")
+                raise ConfigError(f"{where}: {str(cand)!r} is a spatial robot; run, sweep and tuning configs take planar "
+                                  "robots so far (in Python, hyriso_jax.simulate runs a spatial robot's closed loop)")
             return robot
     raise ConfigError(f"{where}: {spec!r} is neither a built-in robot ({sorted(BUILTIN_ROBOTS)}) nor a robot TOML file")
 

@@ -26,11 +26,11 @@ from equinox import AbstractVar
 from jaxtyping import Array, Float, PyTree
 
 from . import _unrolled as _u
-from .dynamics import parameter_forces_unrolled
-from .kinematics import ChainKinematics, chain_kinematics, point_jacobian, point_position
+from .kinematics import ChainKinematics
 from .parameters import regressor_transpose_times, regressor_unrolled, theta
+from .plant import loop_model
 from .references import AbstractReference, reference_velocity
-from .robot import Robot
+from .robot import AbstractRobot
 from .solvers import ESDIRK5, Tsit5
 from .subtasks import AbstractSubtask, null_space_velocity
 
@@ -88,7 +88,7 @@ def _positive(name: str, x) -> Array:
     return _leaf(x)
 
 
-def _theta0(x, robot: Robot) -> Array:
+def _theta0(x, robot: AbstractRobot) -> Array:
     beta = robot.structure.n_theta
     x = _check_finite("theta0", x)
     if x.ndim > 1 or (x.ndim == 1 and x.shape != (beta,)):
@@ -99,20 +99,22 @@ def _theta0(x, robot: Robot) -> Array:
 # --- the sliding variable (eq. 3) ----------------------------------------------------------------
 
 
-def damped_pinv(J: Float[Array, "2 n"], threshold, max_damping):
+def damped_pinv(J: Float[Array, "d n"], threshold, max_damping):
     """``(J⁺, σ_min(J), μ²)``: ``J⁺ = Jᵀ(JJᵀ + μ²I)⁻¹`` with ``μ² = μ_max² (1 − (σ_min/σ₀)²)``
     while σ_min(J) < σ₀ = ``threshold`` and 0 otherwise (σ₀ = 0: the plain J⁺)."""
-    n = J.shape[-1]
-    Jp, smin, mu2 = damped_pinv_unrolled([[J[c, j] for j in range(n)] for c in range(2)], threshold, max_damping)
+    d, n = J.shape[-2:]
+    Jp, smin, mu2 = damped_pinv_unrolled([[J[c, j] for j in range(n)] for c in range(d)], threshold, max_damping)
     return _u.stack(Jp, J[0, 0]), smin, mu2
 
 
 def damped_pinv_unrolled(J: list, threshold, max_damping):
-    """:func:`damped_pinv` on ``[2][n]`` scalars; J⁺ as ``[n][2]`` scalars.
+    """:func:`damped_pinv` on ``[d][n]`` scalars (d = 2 or 3); J⁺ as ``[n][d]`` scalars.
 
     σ_min² is the smaller eigenvalue of G = JJᵀ; in float32 it is det G / λ_max with det G the
     sum of the squared 2 × 2 minors of J (Cauchy–Binet), since the difference
     (a + c)/2 − half-gap cancels to ~ε‖J‖² (σ_min below ~1e-3 would be noise there)."""
+    if len(J) == 3:
+        return _damped_pinv_3(J, threshold, max_damping)
     a, b, c = _u.dot(J[0], J[0]), _u.dot(J[0], J[1]), _u.dot(J[1], J[1])  # G = J Jᵀ
     dtype = jnp.result_type(a)
     tiny = max(1e-300, float(jnp.finfo(dtype).tiny))  # keeps sqrt differentiable at 0 (1e-300 is 0 in float32)
@@ -131,6 +133,36 @@ def damped_pinv_unrolled(J: list, threshold, max_damping):
     inv_det = 1.0 / (a * c - b * b)
     g00, g01, g11 = c * inv_det, -b * inv_det, a * inv_det  # (JJᵀ + μ²I)⁻¹
     Jp = [[J[0][j] * g00 + J[1][j] * g01, J[0][j] * g01 + J[1][j] * g11] for j in range(len(J[0]))]
+    return Jp, smin, mu2
+
+
+def _damped_pinv_3(J: list, threshold, max_damping):
+    """:func:`damped_pinv_unrolled` for a ``[3][n]`` Jacobian (a spatial position task).
+
+    σ_min² is the smallest eigenvalue of the symmetric G = JJᵀ in closed form (the trigonometric
+    solution of its characteristic cubic, with the cosine's argument kept inside (−1, 1) so that
+    derivatives stay finite at repeated eigenvalues); (G + μ²I)⁻¹ by the adjugate."""
+    G = [[_u.dot(J[i], J[k]) for k in range(3)] for i in range(3)]
+    dtype = jnp.result_type(G[0][0])
+    tiny = max(1e-300, float(jnp.finfo(dtype).tiny))
+    eps = float(jnp.finfo(dtype).eps)
+    m = (G[0][0] + G[1][1] + G[2][2]) / 3.0
+    off = G[0][1] ** 2 + G[0][2] ** 2 + G[1][2] ** 2
+    p = jnp.sqrt(jnp.maximum(((G[0][0] - m) ** 2 + (G[1][1] - m) ** 2 + (G[2][2] - m) ** 2 + 2.0 * off) / 6.0, tiny))
+    B = [[(G[i][k] - (m if i == k else 0.0)) / p for k in range(3)] for i in range(3)]
+    det_b = (B[0][0] * (B[1][1] * B[2][2] - B[1][2] * B[2][1]) - B[0][1] * (B[1][0] * B[2][2] - B[1][2] * B[2][0])
+             + B[0][2] * (B[1][0] * B[2][1] - B[1][1] * B[2][0]))
+    r = jnp.clip(0.5 * det_b, -1.0 + 8 * eps, 1.0 - 8 * eps)
+    lam_min = jnp.maximum(m + 2.0 * p * jnp.cos(jnp.arccos(r) / 3.0 + 2.0 * np.pi / 3.0), 0.0)
+    smin = jnp.sqrt(jnp.maximum(lam_min, tiny))
+    safe_thr = jnp.where(threshold > 0, threshold, 1.0)
+    mu2 = jnp.where(smin < threshold, max_damping**2 * (1.0 - (smin / safe_thr) ** 2), 0.0)
+    H = [[G[i][k] + (mu2 if i == k else 0.0) for k in range(3)] for i in range(3)]
+    adj = [[H[(k + 1) % 3][(i + 1) % 3] * H[(k + 2) % 3][(i + 2) % 3] - H[(k + 1) % 3][(i + 2) % 3] * H[(k + 2) % 3][(i + 1) % 3]
+            for k in range(3)] for i in range(3)]  # adj[i][k] = cofactor of H[k][i]
+    inv_det = 1.0 / (H[0][0] * adj[0][0] + H[0][1] * adj[1][0] + H[0][2] * adj[2][0])
+    Hinv = [[adj[i][k] * inv_det for k in range(3)] for i in range(3)]
+    Jp = [[_u.add(*(J[i][j] * Hinv[i][k] for i in range(3))) for k in range(3)] for j in range(len(J[0]))]
     return Jp, smin, mu2
 
 
@@ -163,7 +195,7 @@ class ControlInputs(NamedTuple):
     """
 
     t: Float[Array, ""]
-    plant: Robot
+    plant: AbstractRobot
     q: list
     qd: list
     kinematics: ChainKinematics
@@ -175,7 +207,7 @@ def _fill(z, like):
     return jnp.zeros((), like.dtype) if _u.is_zero(z) else z  # jvp needs arrays
 
 
-def reference_signals_unrolled(ctrl: "AbstractController", robot: Robot, reference: AbstractReference,
+def reference_signals_unrolled(ctrl: "AbstractController", robot: AbstractRobot, reference: AbstractReference,
                                subtasks: tuple[AbstractSubtask, ...], t, q, qd, ck: ChainKinematics) -> ReferenceSignals:
     """:func:`reference_signals` from the chain kinematics ``ck`` at (q, q̇), as lists of scalars.
 
@@ -184,27 +216,31 @@ def reference_signals_unrolled(ctrl: "AbstractController", robot: Robot, referen
     (1, ẋ, J̇, q̇), so no measured q̈ and no finite difference enters.
     """
     n = robot.n_vars
-    ones = np.ones(robot.structure.n_links)
-    x = [_fill(z, q) for z in point_position(ck, ones)]
-    J = [[_fill(z, q) for z in row] for row in point_jacobian(ck, ones)]
-    Jdot = [[_fill(z, q) for z in row] for row in point_jacobian(ck, ones, "Jdot")]
+    x, J, Jdot = loop_model(robot).tip(robot, ck)
+    x = [_fill(z, q) for z in x]
+    J = [[_fill(z, q) for z in row] for row in J]
+    Jdot = [[_fill(z, q) for z in row] for row in Jdot]
+    dim = len(x)  # the task space's dimension: 2 (planar) or 3 (spatial)
     qdl = _u.unstack(qd)
-    xdot = [_u.dot(J[c], qdl) for c in range(2)]
-    lam = [[ctrl.lam[c, d] for d in range(2)] for c in range(2)]
+    xdot = [_u.dot(J[c], qdl) for c in range(dim)]
+    lam = [[ctrl.lam[c, d] for d in range(dim)] for c in range(dim)]
 
     def v_fn(t_, x_, J_, q_):
         xd, xd_dot = reference_velocity(reference, t_)
-        e = [x_[c] - xd[c] for c in range(2)]
+        e = [x_[c] - xd[c] for c in range(dim)]
         Jp, smin, mu2 = damped_pinv_unrolled(J_, ctrl.pinv_threshold, ctrl.pinv_max_damping)
-        task = [-(lam[c][0] * e[0] + lam[c][1] * e[1]) for c in range(2)]
+        if dim == 2:
+            task = [-(lam[c][0] * e[0] + lam[c][1] * e[1]) for c in range(2)]
+        else:
+            task = [-_u.dot(lam[c], e) for c in range(dim)]
         if ctrl.feedforward:
-            task = [task[c] + xd_dot[c] for c in range(2)]
+            task = [task[c] + xd_dot[c] for c in range(dim)]
         v = [_u.dot(Jp[j], task) for j in range(n)]
         if subtasks:
             psi = _u.unstack(null_space_velocity(subtasks, robot, q_))
-            Jpsi = [_u.dot(J_[c], psi) for c in range(2)]
+            Jpsi = [_u.dot(J_[c], psi) for c in range(dim)]
             v = [v[j] + psi[j] - _u.dot(Jp[j], Jpsi) for j in range(n)]  # (I − J⁺J) ψ
-        return v, ([xd[0], xd[1]], e, smin, mu2)
+        return v, ([xd[c] for c in range(dim)], e, smin, mu2)
 
     (v, aux), (a, _) = jax.jvp(v_fn, (t, x, J, q), (jnp.ones_like(t), xdot, Jdot, qd))
     xd, e, smin, mu2 = aux
@@ -213,7 +249,7 @@ def reference_signals_unrolled(ctrl: "AbstractController", robot: Robot, referen
 
 def reference_signals(
     ctrl: "AbstractController",
-    robot: Robot,
+    robot: AbstractRobot,
     reference: AbstractReference,
     subtasks: tuple[AbstractSubtask, ...],
     t: Float[Array, ""],
@@ -221,7 +257,8 @@ def reference_signals(
     qd: Float[Array, " n"],
 ) -> ReferenceSignals:
     """v(t, q) of eq. (3) and a = dv/dt along the trajectory, as arrays."""
-    rs = reference_signals_unrolled(ctrl, robot, reference, subtasks, t, q, qd, chain_kinematics(robot, q, qd))
+    ck = loop_model(robot).kinematics(robot, _u.unstack(q), _u.unstack(qd))
+    rs = reference_signals_unrolled(ctrl, robot, reference, subtasks, t, q, qd, ck)
     like = q[0]
     return ReferenceSignals(*(_u.stack(f, like) for f in rs[:6]), rs.sigma_min, rs.pinv_damping)
 
@@ -247,7 +284,7 @@ class AbstractController(eqx.Module):
     pinv_max_damping: AbstractVar[Float[Array, ""]]
     feedforward: AbstractVar[bool]
 
-    def initial_state(self, plant: Robot) -> PyTree | None:
+    def initial_state(self, plant: AbstractRobot) -> PyTree | None:
         """The controller's own state at t = 0 (None: the law has none)."""
         return None
 
@@ -285,8 +322,8 @@ class AbstractPassivityController(AbstractController):
     def control(self, inputs, state):
         plant, rs = inputs.plant, inputs.reference
         # the regressor uses the plant's kinematics only (its parameters enter through Θ̂)
-        Y = _u.barrier(regressor_unrolled(plant.structure,
-                                          parameter_forces_unrolled(plant, inputs.kinematics, inputs.q, rs.v, rs.a)))
+        W = loop_model(plant).parameter_forces(plant, inputs.kinematics, inputs.q, rs.v, rs.a)
+        Y = _u.barrier(regressor_unrolled(plant.structure, W))
         thl = _u.unstack(self.estimate(inputs, Y, state))
         ks = _u.unstack(self.ks)
         s = inputs.s
@@ -306,8 +343,9 @@ class _Gains(NamedTuple):
     pinv_max_damping: Array
 
 
-def _common(robot: Robot, lam, ks, theta0, pinv_threshold, pinv_max_damping) -> _Gains:
-    return _Gains(_positive_definite("lam", _as_matrix(_check_finite("lam", lam), 2, "controller.lam")),
+def _common(robot: AbstractRobot, lam, ks, theta0, pinv_threshold, pinv_max_damping) -> _Gains:
+    dim = loop_model(robot).task_dim
+    return _Gains(_positive_definite("lam", _as_matrix(_check_finite("lam", lam), dim, "controller.lam")),
                   _diagonal("ks", ks, robot.n_vars), _theta0(theta0, robot),
                   _nonnegative("pinv_threshold", pinv_threshold), _nonnegative("pinv_max_damping", pinv_max_damping))
 
@@ -330,7 +368,7 @@ class AdaptiveController(AbstractPassivityController):
     adaptation_gains: Float[Array, " n"] | None
     feedforward: bool = eqx.field(static=True)
 
-    def __init__(self, robot: Robot, *, lam=18.0, ks=1.0, gamma=2.75, theta0=0.05, adaptation_gains=None,
+    def __init__(self, robot: AbstractRobot, *, lam=18.0, ks=1.0, gamma=2.75, theta0=0.05, adaptation_gains=None,
                  feedforward: bool = True, pinv_threshold=0.0, pinv_max_damping=0.0):
         g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
         self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
@@ -381,7 +419,7 @@ class RobustController(AbstractPassivityController):
     pinv_max_damping: Float[Array, ""]
     feedforward: bool = eqx.field(static=True)
 
-    def __init__(self, robot: Robot, *, lam=12.0, ks=1.0, rho=8.0, eps=0.1, theta0=0.05, feedforward: bool = True,
+    def __init__(self, robot: AbstractRobot, *, lam=12.0, ks=1.0, rho=8.0, eps=0.1, theta0=0.05, feedforward: bool = True,
                  pinv_threshold=0.0, pinv_max_damping=0.0):
         g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
         self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
@@ -416,7 +454,7 @@ class ExactController(AbstractPassivityController):
     pinv_max_damping: Float[Array, ""]
     feedforward: bool = eqx.field(static=True)
 
-    def __init__(self, robot: Robot, *, lam=18.0, ks=1.0, theta0=0.05, feedforward: bool = True, pinv_threshold=0.0,
+    def __init__(self, robot: AbstractRobot, *, lam=18.0, ks=1.0, theta0=0.05, feedforward: bool = True, pinv_threshold=0.0,
                  pinv_max_damping=0.0):
         g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
         self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0
@@ -437,7 +475,7 @@ class NominalController(AbstractPassivityController):
     pinv_max_damping: Float[Array, ""]
     feedforward: bool = eqx.field(static=True)
 
-    def __init__(self, robot: Robot, *, lam=18.0, ks=1.0, theta0=0.05, feedforward: bool = True, pinv_threshold=0.0,
+    def __init__(self, robot: AbstractRobot, *, lam=18.0, ks=1.0, theta0=0.05, feedforward: bool = True, pinv_threshold=0.0,
                  pinv_max_damping=0.0):
         g = _common(robot, lam, ks, theta0, pinv_threshold, pinv_max_damping)
         self.lam, self.ks, self.theta0 = g.lam, g.ks, g.theta0

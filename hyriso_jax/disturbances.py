@@ -30,7 +30,7 @@ class AbstractDisturbance(eqx.Module):
 
     @abc.abstractmethod
     def joint_forces(self, t: Float[Array, ""], J: list, gains: list) -> list:
-        """The generalised forces (``n`` scalars) at time t, given the tip Jacobian J (``[2][n]``
+        """The generalised forces (``n`` scalars) at time t, given the tip Jacobian J (``[d][n]``
         scalars) and the actuator gains A (``n`` scalars, the diagonal of A)."""
 
     def breakpoints(self) -> Float[Array, " k"]:
@@ -45,7 +45,7 @@ class AbstractDisturbance(eqx.Module):
 
 
 class AbstractTipForce(AbstractDisturbance):
-    """A tip force ``F(t)`` (``2``) entering eq. (1) as ``Jᵀ F`` (``entry="physical"``) or eq. (2)
+    """A tip force ``F(t)`` (``d``: 2 planar, 3 spatial) entering eq. (1) as ``Jᵀ F`` (``entry="physical"``) or eq. (2)
     as ``Jᵀ F``, i.e. ``A Jᵀ F`` in eq. (1) (``entry="scaled"``)."""
 
     entry: AbstractVar[str]
@@ -56,7 +56,12 @@ class AbstractTipForce(AbstractDisturbance):
 
     def joint_forces(self, t, J, gains):
         F = self(t)
-        JtF = [J[0][j] * F[0] + J[1][j] * F[1] for j in range(len(gains))]
+        if F.shape != (len(J),):
+            raise ValueError(f"disturbance: a tip force of shape {F.shape} on a task space of dimension {len(J)}")
+        if len(J) == 2:
+            JtF = [J[0][j] * F[0] + J[1][j] * F[1] for j in range(len(gains))]
+        else:
+            JtF = [sum((J[c][j] * F[c] for c in range(1, len(J))), J[0][j] * F[0]) for j in range(len(gains))]
         return JtF if self.entry == "physical" else [gains[j] * JtF[j] for j in range(len(gains))]
 
     def __check_init__(self):

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from jaxtyping import Array
 
 from .kinematics import link_distances
+from .plant import loop_model
 from .simulation import STATUS, Scenario, Trajectory
 
 SCALAR_METRICS = (
@@ -141,6 +142,9 @@ def body_metrics(traj: Trajectory, scenario: Scenario) -> dict[str, Array]:
         inf = jnp.asarray(jnp.inf, dt)
         return {"min_body_distance": inf, "min_body_clearance": inf, "body_collided": jnp.asarray(False)}
     ob = scenario.obstacles
+    if loop_model(scenario.plant).task_dim != 2:
+        raise ValueError("whole-body clearance: exact for planar robots only so far; for a spatial robot call "
+                         "run_metrics(..., whole_body=False) (the monitored points' distances)")
     d = jax.vmap(lambda q: link_distances(scenario.plant, q, ob.centers))(traj.q)  # (T, links, obstacles)
     per_link = jnp.min(jnp.where(traj.valid[:, None, None], d, jnp.inf), axis=0)
     clearance = jnp.min(per_link - ob.r[None, :])

@@ -20,7 +20,8 @@ from .robot import check_finite
 
 
 class AbstractReference(eqx.Module):
-    """A task-space reference X_d(t) (``2``), differentiable in t (Ẋ_d by ``jax.jvp``)."""
+    """A task-space reference X_d(t) (``d``: 2 for a planar robot, 3 for a spatial one),
+    differentiable in t (Ẋ_d by ``jax.jvp``)."""
 
     @abc.abstractmethod
     def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
@@ -51,6 +52,33 @@ class Circle(AbstractReference):
     def __call__(self, t):
         w = self.omega * t + self.phase
         return self.center + self.radii * jnp.stack(sincos(w))
+
+
+class Helix(AbstractReference):
+    """A spatial reference: ``X_d = center + [r sin(ω t + φ₀), r cos(ω t + φ₀), rise · t]``, a
+    helix about the vertical through ``center`` (``3``), climbing ``rise`` metres per second."""
+
+    center: Float[Array, " 3"]
+    radius: Float[Array, ""]
+    omega: Float[Array, ""]
+    rise: Float[Array, ""]
+    phase: Float[Array, ""]
+
+    def __init__(self, center, radius, omega, rise=0.0, phase=0.0):
+        center = np.asarray(center, dtype=float)
+        if center.shape != (3,):
+            raise ValueError(f"helix.center: expected 3 numbers [x, y, z], got shape {center.shape}")
+        for name, v in (("center", center), ("radius", radius), ("omega", omega), ("rise", rise), ("phase", phase)):
+            check_finite(f"helix.{name}", v)
+        self.center = jnp.asarray(center)
+        self.radius = jnp.asarray(radius, dtype=float)
+        self.omega = jnp.asarray(omega, dtype=float)
+        self.rise = jnp.asarray(rise, dtype=float)
+        self.phase = jnp.asarray(phase, dtype=float)
+
+    def __call__(self, t):
+        sn, cs = sincos(self.omega * t + self.phase)
+        return self.center + jnp.stack([self.radius * sn, self.radius * cs, self.rise * t])
 
 
 class Waypoints(AbstractReference):

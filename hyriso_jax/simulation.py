@@ -28,10 +28,10 @@ from jaxtyping import Array, Float, Int, PyTree
 from . import _unrolled as _u
 from .controllers import AbstractController, ControlInputs, damped_pinv, reference_signals_unrolled
 from .disturbances import AbstractDisturbance
-from .dynamics import actuator_gains, bias_unrolled, mass_matrix_unrolled, solve_spd_unrolled
-from .kinematics import chain_kinematics, tip_jacobian
+from .dynamics import actuator_gains, solve_spd_unrolled
+from .plant import loop_model
 from .references import AbstractReference
-from .robot import Robot
+from .robot import AbstractRobot
 from .solvers import ESDIRK5, Adams, Rodas4
 from .subtasks import AbstractSubtask, JointLimits, ObstacleAvoidance
 from .xla_flags import filter_jit
@@ -54,7 +54,7 @@ class Scenario(eqx.Module):
         limits: joint limits monitored for the metrics (likewise).
     """
 
-    plant: Robot
+    plant: AbstractRobot
     controller: AbstractController
     reference: AbstractReference
     q0: Float[Array, " n"]
@@ -247,7 +247,8 @@ def loop_terms(t, y: dict, sc: Scenario) -> LoopTerms:
     ctrl, plant = sc.controller, sc.plant
     n, like = plant.structure.n_vars, q[0]
     ql, qdl = _u.unstack(q), _u.unstack(qd)
-    ck = _u.barrier(chain_kinematics(plant, ql, qdl))
+    model = loop_model(plant)
+    ck = _u.barrier(model.kinematics(plant, ql, qdl))
     rs = _u.barrier(reference_signals_unrolled(ctrl, plant, sc.reference, sc.subtasks, t, q, qd, ck))
     s = [qdl[j] - rs.v[j] for j in range(n)]
     p, rate = ctrl.control(ControlInputs(t, plant, ql, qdl, ck, rs, s), y.get(STATE_KEY))
@@ -258,7 +259,7 @@ def loop_terms(t, y: dict, sc: Scenario) -> LoopTerms:
     if sc.disturbance is not None:
         f = sc.disturbance.joint_forces(t, rs.J, gains)
         tau = [tau[j] + f[j] for j in range(n)]
-    M, bias = _u.barrier((mass_matrix_unrolled(plant, ck), bias_unrolled(plant, ck, ql, qdl)))
+    M, bias = _u.barrier(model.mass_and_bias(plant, ck, ql, qdl))
     qdd = jnp.stack(solve_spd_unrolled(M, [_u.sub(tau[j], bias[j]) for j in range(n)]))
     st = lambda v: _u.stack(v, like)  # noqa: E731
     return LoopTerms(qdd, rate, st(p), st(s), st(rs.x), st(rs.xd), st(rs.e), rs.sigma_min, rs.pinv_damping)
@@ -382,7 +383,7 @@ def terminal_events(config: SolverConfig) -> diffrax.Event:
 
     def singular(t, y, args, **kw):
         sc = args[0] if isinstance(args, tuple) else args
-        J = tip_jacobian(sc.plant, y["q"])
+        J = loop_model(sc.plant).tip_jacobian(sc.plant, y["q"])
         return damped_pinv(J, 0.0, 0.0)[1] < config.sigma_stop
 
     def runaway(t, y, args, **kw):

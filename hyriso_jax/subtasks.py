@@ -20,8 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .kinematics import link_points
-from .robot import Robot, check_finite
+from .plant import loop_model
+from .robot import AbstractRobot, check_finite
 
 
 def _weight(field: str, w) -> float:
@@ -51,7 +51,7 @@ class AbstractSubtask(eqx.Module):
     """
 
     @abc.abstractmethod
-    def potential(self, robot: Robot, q: Float[Array, " n"]) -> Float[Array, ""]:
+    def potential(self, robot: AbstractRobot, q: Float[Array, " n"]) -> Float[Array, ""]:
         """f(q), a scalar."""
 
     def switched_off(self) -> AbstractSubtask | None:
@@ -65,13 +65,13 @@ class ObstacleAvoidance(AbstractSubtask):
     """Σ_k Σ_j (min{0, (d²_jk − R²)/(d²_jk − r²)})² over robot points j and obstacles k.
 
     Attributes:
-        centers: ``(m, 2)`` obstacle positions X_k.
+        centers: ``(m, d)`` obstacle positions X_k (d = 2 planar: discs; d = 3 spatial: spheres).
         r: safe distance (pole), R: avoidance distance (> r); scalars or ``(m,)``.
         links: static link index of each robot point; sigmas: ``(p,)`` their arc fractions.
         weight: multiplies f.
     """
 
-    centers: Float[Array, "m 2"]
+    centers: Float[Array, "m d"]
     r: Float[Array, " m"]
     R: Float[Array, " m"]
     sigmas: Float[Array, " p"]
@@ -102,10 +102,11 @@ class ObstacleAvoidance(AbstractSubtask):
         self.weight = jnp.asarray(float(weight))
         self.softening = float(softening)
 
-    def points(self, robot: Robot, q):
-        return link_points(robot, q, self.links, self.sigmas)
+    def points(self, robot: AbstractRobot, q):
+        """``(p, d)``: the monitored robot points."""
+        return loop_model(robot).link_points(robot, q, self.links, self.sigmas)
 
-    def distances(self, robot: Robot, q) -> Float[Array, "p m"]:
+    def distances(self, robot: AbstractRobot, q) -> Float[Array, "p m"]:
         """Distance of every robot point to every obstacle."""
         d2 = jnp.sum((self.points(robot, q)[:, None, :] - self.centers[None]) ** 2, -1)
         return jnp.sqrt(d2)
@@ -198,12 +199,12 @@ class JointCentring(AbstractSubtask):
         return eqx.tree_at(lambda s: s.weight, self, 0.0 * self.weight)
 
 
-def subtask_potential(subtasks: tuple[AbstractSubtask, ...], robot: Robot, q) -> Float[Array, ""]:
+def subtask_potential(subtasks: tuple[AbstractSubtask, ...], robot: AbstractRobot, q) -> Float[Array, ""]:
     """Σ of the subtask potentials (zero for no subtasks)."""
     return sum((st.potential(robot, q) for st in subtasks), jnp.zeros((), q.dtype))
 
 
-def null_space_velocity(subtasks: tuple[AbstractSubtask, ...], robot: Robot, q) -> Float[Array, " n"]:
+def null_space_velocity(subtasks: tuple[AbstractSubtask, ...], robot: AbstractRobot, q) -> Float[Array, " n"]:
     """ψ = −∇_q Σ f (eq. 13)."""
     if not subtasks:
         return jnp.zeros_like(q)

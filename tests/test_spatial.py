@@ -260,7 +260,7 @@ def test_shipped_spatial_robot_loads_and_run_configs_refuse_it(tmp_path):
     robot_file = hj.builtin_robots.configs_dir() / "robots" / "spatial_2R2S.toml"
     run.write_text(f'robot = "{robot_file}"\nhorizon = 1.0\nq0 = [0, 0, 0, 0, 0, 0]\n'
                    '[reference]\nkind = "paper_circle"\n[controller]\nkind = "adaptive"\n')
-    with pytest.raises(ConfigError, match="spatial robot; the closed loop"):
+    with pytest.raises(ConfigError, match="spatial robot; run, sweep and tuning configs take planar robots so far"):
         load_run(run)
     bad = tmp_path / "bad.toml"
     bad.write_text('space = "3d"\n[groups]\na = 1.0\n[[links]]\nkind = "rigid"\njoint = "fixed"\nlength = 1\nmass = 1\n')
