@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
 import os
 import platform
@@ -80,8 +81,6 @@ def _time(f, *args, repeat=5, number=1):
 
 
 def bench_model(quick: bool) -> list[dict]:
-    import importlib
-
     dyn = importlib.import_module("hyriso_jax.dynamics")
     robot = hj.paper_robot()
     rng = np.random.default_rng(0)
@@ -123,6 +122,56 @@ def bench_model(quick: bool) -> list[dict]:
         rows.append({"function": name, "compile_s": compile_one, "compile_vmap_s": compile_vm,
                      "one_call_us": t_one * 1e6, "vmap1024_per_state_us": t_vm / B * 1e6})
         print(f"  {name:18s} compile {compile_one:.2f}s  one call {t_one * 1e6:7.1f} us  vmapped {t_vm / B * 1e6:6.3f} us/state", flush=True)
+    return rows
+
+
+def _spatial_scenarios(horizon: float):
+    """The planar paper robot on its circle and spatial_2R2S on the helix about its base axis,
+    both under the adaptive law with Λ = 6, K_s = 5, Γ = 2 (tests/test_spatial_loop.py's)."""
+    sk = importlib.import_module("hyriso_jax.spatial_kinematics")
+    planar = hconfig.load_run(ROOT / "configs" / "paper" / "circle_adaptive.toml").scenario
+    gains = dict(lam=6.0, ks=5.0, gamma=2.0)
+    planar = eqx.tree_at(lambda s: (s.controller, s.t1), planar, (hj.AdaptiveController(planar.plant, **gains),
+                                                                  jnp.asarray(horizon)))
+    robot = hj.spatial_2r2s_robot()
+    q0 = jnp.array([0.0, 0.6, 0.5, 0.2, 0.5, -0.2])
+    tip = np.asarray(sk.tip_position(robot, q0))
+    helix = hj.Helix(center=(0.0, 0.0, tip[2]), radius=float(np.hypot(tip[0], tip[1])), omega=0.25 * np.pi, rise=0.04,
+                     phase=float(np.arctan2(tip[0], tip[1])))
+    spatial = hj.Scenario(plant=robot, controller=hj.AdaptiveController(robot, **gains), reference=helix, q0=q0,
+                          qd0=jnp.zeros(6), t1=jnp.asarray(horizon))
+    return {"planar paper_2R2S, circle": planar, "spatial_2R2S, helix": spatial}
+
+
+def bench_spatial(quick: bool, horizon: float, B: int) -> list[dict]:
+    """Per-sample cost of one closed-loop solve, planar against spatial (same law and gains):
+    compile, one warm solve, and a vmapped batch of B plants (lengths and masses ±5 %)."""
+    rows = []
+    config = hj.SolverConfig(n_save=int(10 * horizon) + 1)
+    rng = np.random.default_rng(0)
+    for name, sc in _spatial_scenarios(horizon).items():
+        t0 = time.perf_counter()
+        tr = hj.simulate(sc, config)
+        jax.block_until_ready(tr.q)
+        compile_one = time.perf_counter() - t0
+        t_one = _time(hj.simulate, sc, config, repeat=3)
+        scale = jnp.asarray(rng.uniform(0.95, 1.05, (B, 1)))
+        batch = eqx.tree_at(lambda s: (s.plant.lengths, s.plant.values),
+                            jax.tree.map(lambda x: jnp.broadcast_to(x, (B, *jnp.shape(x))) if eqx.is_array(x) else x, sc),
+                            (sc.plant.lengths * scale, sc.plant.values * scale))
+        run = eqx.filter_jit(eqx.filter_vmap(lambda s: hj.simulate(s, config)))
+        t0 = time.perf_counter()
+        out = run(batch)
+        jax.block_until_ready(out.q)
+        compile_vm = time.perf_counter() - t0
+        t_vm = _time(run, batch, repeat=2)
+        rows.append({"scenario": name, "n_vars": int(sc.plant.n_vars), "n_theta": int(sc.plant.structure.n_theta),
+                     "horizon_s": horizon, "steps": int(tr.n_steps), "status": int(tr.status),
+                     "compile_plus_first_s": compile_one, "one_solve_s": t_one, "B": B,
+                     "compile_vmap_s": compile_vm, "vmap_per_sample_s": t_vm / B,
+                     "batch_statuses_ok": int(np.sum(np.asarray(out.status) == 0))})
+        print(f"  {name:28s} compile {compile_one:.1f}s  one solve {t_one:.3f}s  vmapped B={B} {t_vm / B:.4f} s/sample "
+              f"({int(tr.n_steps)} steps, status {int(tr.status)})", flush=True)
     return rows
 
 
@@ -679,6 +728,14 @@ def write_markdown(path: Path, res: dict) -> None:
             L += [f"| {r['B']} | {r.get('layout', 'vmap')} | {r['wall_s']:.2f} | {r['samples_per_s']:.2f} | {r['per_sample_s']:.4f} | {r['speedup_vs_lsoda']:.1f} | "
                   f"{r['speedup_vs_python_loop']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['compile_plus_first_s']:.1f} |" for r in b["rows"]]
             L.append("")
+    if "spatial" in res:
+        L += ["## Spatial against planar (the adaptive law, Λ = 6, K_s = 5, Γ = 2)", "",
+              "| scenario | α | β | horizon [s] | steps | compile + first [s] | one solve [s] | B | vmapped [s/sample] | compile vmap [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+        L += [f"| {r['scenario']} | {r['n_vars']} | {r['n_theta']} | {r['horizon_s']:g} | {r['steps']} | "
+              f"{r['compile_plus_first_s']:.1f} | {r['one_solve_s']:.3f} | {r['B']} | {r['vmap_per_sample_s']:.4f} | "
+              f"{r['compile_vmap_s']:.1f} |" for r in res["spatial"]]
+        L.append("")
     if "tuning" in res:
         L += ["## Tuning: the objective's gradient against its value (configs/tuning/)", "",
               "Each row in a new process; peak RSS of that process. value: `batch_loss` on the loop's own solver; "
@@ -741,7 +798,7 @@ def write_markdown(path: Path, res: dict) -> None:
     path.write_text("\n".join(L))
 
 
-ALL_SECTIONS = ("model", "solvers", "batch", "tuning", "compile_cache", "startup")
+ALL_SECTIONS = ("model", "solvers", "batch", "tuning", "compile_cache", "startup", "spatial")
 
 
 def main(argv=None):
@@ -848,6 +905,10 @@ def main(argv=None):
     if "compile_cache" in sections:
         print("compile cache:", flush=True)
         res["compile_cache"] = bench_compile_cache(horizon)
+        save()
+    if "spatial" in sections:
+        print("spatial:", flush=True)
+        res["spatial"] = bench_spatial(args.quick, 1.0 if args.quick else 4.0, 2 if args.quick else 16)
         save()
     if "startup" in sections:
         print("startup:", flush=True)
