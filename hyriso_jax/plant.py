@@ -5,7 +5,7 @@ signals, the controllers and the plant's dynamics consume them.
 :class:`~hyriso_jax.robot.Robot` (unrolled scalars, :mod:`hyriso_jax.kinematics` and
 :mod:`hyriso_jax.dynamics`) or the spatial :class:`~hyriso_jax.spatial_robot.SpatialRobot`
 (:mod:`hyriso_jax.spatial_kinematics`, :mod:`hyriso_jax.spatial_dynamics`).  A robot type of
-your own joins the closed loop by subclassing :class:`AbstractLoopModel` and registering it:
+your own joins the closed loop by subclassing :class:`AbstractLoopModel` (abstract or final, as equinox has it) and registering it:
 ``loop_model.register(MyRobot, lambda robot: MyLoopModel())``.
 
 Every method takes the robot and works on lists of scalars (``hyriso_jax._unrolled``): ``q``,
@@ -13,11 +13,10 @@ Every method takes the robot and works on lists of scalars (``hyriso_jax._unroll
 Jacobian ``[d][n]``.
 """
 
-from __future__ import annotations
-
 import abc
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,10 +30,11 @@ from .robot import Robot
 from .spatial_robot import SpatialRobot
 
 
-class AbstractLoopModel(abc.ABC):
-    """What the closed loop needs of a robot type (stateless; one instance per type)."""
+class AbstractLoopModel(eqx.Module):
+    """What the closed loop needs of a robot type (no fields: one instance serves every robot of
+    the type).  ``task_dim`` is d, the dimension of the tip position (the task space)."""
 
-    task_dim: int  # d, the dimension of the tip position (the task space)
+    task_dim: eqx.AbstractClassVar[int]
 
     @abc.abstractmethod
     def kinematics(self, robot, q: list, qd: list):
