@@ -170,17 +170,17 @@ class ReferenceSignals(NamedTuple):
     """The task-space reference of eq. (3) at (t, q, q̇).
 
     ``v = J⁺(Ẋ_d − Λe) + (I − J⁺J)ψ`` (``n``), ``a = dv/dt`` (``n``), the tip ``x``, the
-    reference ``xd`` and the error ``e = x − xd`` (``2``), the Jacobian ``J`` (``2 × n``),
+    reference ``xd`` and the error ``e = x − xd`` (``d``: 2 planar, 3 spatial), the Jacobian ``J`` (``d × n``),
     σ_min(J) and the pseudo-inverse's damping μ².  Arrays from :func:`reference_signals`; lists of
-    scalars (``J`` as ``[2][n]``) from :func:`reference_signals_unrolled`.
+    scalars (``J`` as ``[d][n]``) from :func:`reference_signals_unrolled`.
     """
 
     v: Float[Array, " n"]
     a: Float[Array, " n"]
-    x: Float[Array, " 2"]
-    xd: Float[Array, " 2"]
-    e: Float[Array, " 2"]
-    J: Float[Array, "2 n"]
+    x: Float[Array, " d"]
+    xd: Float[Array, " d"]
+    e: Float[Array, " d"]
+    J: Float[Array, "d n"]
     sigma_min: Float[Array, ""]
     pinv_damping: Float[Array, ""]
 
@@ -269,17 +269,18 @@ def reference_signals(
 class AbstractController(eqx.Module):
     """A task-space controller.
 
-    The closed loop builds the reference velocity v of eq. (3) from ``lam`` (Λ, ``2 × 2``
-    positive definite), ``feedforward`` (Ẋ_d in v, under which eq. 4, ė = −Λe, holds exactly;
-    ``False`` is eq. 3 as printed) and the damped pseudo-inverse's ``pinv_threshold`` σ₀ and
-    ``pinv_max_damping`` μ_max (see :func:`damped_pinv`), then calls :meth:`control`.
+    The closed loop builds the reference velocity v of eq. (3) from ``lam`` (Λ, ``d × d`` positive
+    definite, d the task's dimension: 2 planar, 3 spatial), ``feedforward`` (Ẋ_d in v, under
+    which eq. 4, ė = −Λe, holds exactly; ``False`` is eq. 3 as printed) and the damped
+    pseudo-inverse's ``pinv_threshold`` σ₀ and ``pinv_max_damping`` μ_max (see
+    :func:`damped_pinv`), then calls :meth:`control`.
 
     Subclass it and implement :meth:`control`; override :meth:`initial_state` if the law has a
     state of its own (integrated with the plant), :meth:`default_solver` if another solver
     suits it better, and :meth:`sample_metrics` for per-sample sweep metrics of its own.
     """
 
-    lam: AbstractVar[Float[Array, "2 2"]]
+    lam: AbstractVar[Float[Array, "d d"]]
     pinv_threshold: AbstractVar[Float[Array, ""]]
     pinv_max_damping: AbstractVar[Float[Array, ""]]
     feedforward: AbstractVar[bool]
@@ -359,7 +360,7 @@ class AdaptiveController(AbstractPassivityController):
     paper's adaptive gains (Sec. V-A).
     """
 
-    lam: Float[Array, "2 2"]
+    lam: Float[Array, "d d"]
     ks: Float[Array, " n"]
     gamma: Float[Array, "beta beta"]
     theta0: Float[Array, " beta"]
@@ -410,7 +411,7 @@ class RobustController(AbstractPassivityController):
     """Eq. (6) with Θ̂ = Θ₀ + u (eq. 9), u of eq. (12) with bound ``rho`` (ρ ≥ 0) and boundary
     layer ``eps`` (ε > 0).  Defaults: the paper's robust gains (Sec. V-A, Λ = 12I)."""
 
-    lam: Float[Array, "2 2"]
+    lam: Float[Array, "d d"]
     ks: Float[Array, " n"]
     rho: Float[Array, ""]
     eps: Float[Array, ""]
@@ -447,7 +448,7 @@ class RobustController(AbstractPassivityController):
 class ExactController(AbstractPassivityController):
     """Eq. (6) with Θ̂ the plant's true Θ₂: a baseline that knows the plant, by design."""
 
-    lam: Float[Array, "2 2"]
+    lam: Float[Array, "d d"]
     ks: Float[Array, " n"]
     theta0: Float[Array, " beta"]
     pinv_threshold: Float[Array, ""]
@@ -468,7 +469,7 @@ class ExactController(AbstractPassivityController):
 class NominalController(AbstractPassivityController):
     """Eq. (6) with Θ̂ = Θ₀ fixed: a baseline without adaptation or robust term."""
 
-    lam: Float[Array, "2 2"]
+    lam: Float[Array, "d d"]
     ks: Float[Array, " n"]
     theta0: Float[Array, " beta"]
     pinv_threshold: Float[Array, ""]

@@ -51,7 +51,7 @@ class AbstractTipForce(AbstractDisturbance):
     entry: AbstractVar[str]
 
     @abc.abstractmethod
-    def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
+    def __call__(self, t: Float[Array, ""]) -> Float[Array, " d"]:
         """F(t)."""
 
     def joint_forces(self, t, J, gains):
@@ -72,7 +72,7 @@ class AbstractTipForce(AbstractDisturbance):
 class StepForce(AbstractTipForce):
     """A constant force switched on at ``onset`` (paper: F = [−2, 1] N from t = 8 s)."""
 
-    force: Float[Array, " 2"]
+    force: Float[Array, " d"]
     onset: Float[Array, ""]
     entry: str = eqx.field(static=True)
 
@@ -95,7 +95,7 @@ class StepForce(AbstractTipForce):
 
 
 class ForceFunction(AbstractTipForce):
-    """A general time-dependent force from a JAX-traceable callable ``fn(t) -> (2,)``.
+    """A general time-dependent force from a JAX-traceable callable ``fn(t) -> (d,)``.
 
     ``jumps`` lists the times where ``fn`` is discontinuous (for the step-size controller).
     Numeric parameters that should be vmapped or differentiated belong in an ``eqx.Module``

@@ -1,6 +1,6 @@
 """Task-space references X_d(t); Ẋ_d comes from JAX (:func:`reference_velocity`), never by hand.
 
-Every reference is an :class:`AbstractReference`: numeric leaves, ``__call__(t) -> (2,)`` and
+Every reference is an :class:`AbstractReference`: numeric leaves, ``__call__(t) -> (d,)`` and
 ``breakpoints()``, the times where X_d is not smooth (the step-size controller steps onto them).
 Write your own by subclassing :class:`AbstractReference`; the built-in ones are final.
 """
@@ -24,7 +24,7 @@ class AbstractReference(eqx.Module):
     differentiable in t (Ẋ_d by ``jax.jvp``)."""
 
     @abc.abstractmethod
-    def __call__(self, t: Float[Array, ""]) -> Float[Array, " 2"]:
+    def __call__(self, t: Float[Array, ""]) -> Float[Array, " d"]:
         """X_d(t)."""
 
     def breakpoints(self) -> Float[Array, " k"]:
@@ -108,9 +108,9 @@ class Waypoints(AbstractReference):
 
 
 class SetPoint(AbstractReference):
-    """A constant target."""
+    """A constant target (``d`` numbers: a planar or a spatial point)."""
 
-    point: Float[Array, " 2"]
+    point: Float[Array, " d"]
 
     def __init__(self, point):
         check_finite("setpoint.point", point)
@@ -132,6 +132,6 @@ def paper_lines() -> Waypoints:
     return Waypoints(times, points)
 
 
-def reference_velocity(ref: AbstractReference, t: Float[Array, ""]) -> tuple[Float[Array, " 2"], Float[Array, " 2"]]:
+def reference_velocity(ref: AbstractReference, t: Float[Array, ""]) -> tuple[Float[Array, " d"], Float[Array, " d"]]:
     """``(X_d(t), Ẋ_d(t))`` by one forward-mode derivative."""
     return jax.jvp(ref, (t,), (jnp.ones_like(t),))

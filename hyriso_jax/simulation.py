@@ -211,7 +211,7 @@ MAX_STEPS = 100_000_000
 class LoopTerms(NamedTuple):
     """The closed-loop quantities at one (t, y): q̈ and the controller state's rate (the vector
     field), the input p and sliding variable s (``n``), the tip x, reference xd and error e
-    (``2``), σ_min(J) and the pseudo-inverse's damping μ²."""
+    (``d``), σ_min(J) and the pseudo-inverse's damping μ²."""
 
     qdd: Array
     state_rate: PyTree | None
