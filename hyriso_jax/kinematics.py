@@ -22,6 +22,7 @@ from jaxtyping import Array, Float
 
 from . import _unrolled as _u
 from . import arc as _arc
+from ._arc_distance import arc_distance_squared
 from .robot import Robot
 
 # |x| below which S(x) uses its Taylor series: 0.1 in float64 (truncation error < 1e-20); 1.0 in
@@ -120,19 +121,11 @@ def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 
     constant-curvature arc σ ↦ (point at arc fraction σ), σ ∈ [0, 1], of the conventions (a
     segment at θ = 0).  A rigid link's distance is that to the projection onto its segment.
 
-    A soft link, mirrored if need be so that it bends by θ ≥ 0: in the frame of its base, with
-    tangent t = [sin φ, cos φ] and the normal n toward which it bends, curvature κ = θ/L, the arc
-    is s ↦ (sin κs, 1 − cos κs)/κ, s ∈ [0, L], on the circle of centre (0, 1/κ) and radius
-    1/κ.  A point at (a, b) in that frame is nearest to the circle at the circle's point in
-    direction (κa, 1 − κb) from the centre's antipode, i.e. at the angle ψ* of
-    (x, y) = (1 − κb, κa), at the distance ``|w − 1|/κ = |κa² − 2b + κb²| / (w + 1)``,
-    w = ‖(x, y)‖.  That point lies on the arc iff ψ* ∈ [0, θ] (mod 2π): for θ ≤ π iff a ≥ 0 and
-    ``C = a cos θ − L·(sin θ/θ)·x ≤ 0`` (C is (y cos θ − x sin θ)/κ, the side of the end
-    direction), for π < θ < 2π iff a ≥ 0 or C ≤ 0, always for θ ≥ 2π.  Otherwise the nearest
-    point is an end of the arc (the distance to the circle grows with the angle from ψ*), and
-    the distance is the smaller of those to the base and the tip.  Exact to rounding for any
-    bending, and regular at θ = 0, where no expression divides by κ and the test is 0 ≤ a ≤ L
-    (the segment's projection) with the distance |b|.  Not meant for differentiation (the
+    A soft link, mirrored if need be so that it bends by θ ≥ 0, in the frame of its base with
+    tangent t = [sin φ, cos φ] and the normal n toward which it bends: the in-plane arc distance
+    (``hyriso_jax._arc_distance.arc_distance_squared``) where the circle's nearest point lies
+    on the arc, else the smaller distance to the base and the tip.  Exact to rounding for any
+    bending, and regular at θ = 0.  Not meant for differentiation (the
     metrics use it).
     """
     f = link_frames(robot, q)
@@ -149,14 +142,7 @@ def link_distances(robot: Robot, q: Float[Array, " n"], points: Float[Array, "m 
     th = f.bend[soft_i][:, None]
     b = jnp.where(th < 0, -b[soft_i], b[soft_i])  # mirrored: bending toward +b
     th = jnp.abs(th)
-    k = th / L
-    x = 1.0 - k * b
-    w = jnp.sqrt(x * x + (k * a) ** 2)
-    d_circle = ((k * a * a - 2.0 * b + k * b * b) / (w + 1.0)) ** 2
-    tiny = th < 1e-4
-    sinc = jnp.where(tiny, 1.0 - th * th / 6.0, jnp.sin(th) / jnp.where(tiny, 1.0, th))  # error < θ⁴/120
-    C = a * jnp.cos(th) - L * sinc * x
-    on_arc = jnp.where(th <= jnp.pi, (a >= 0) & (C <= 0), (th >= 2 * jnp.pi) | (a >= 0) | (C <= 0))
+    d_circle, on_arc = arc_distance_squared(a, b, th, L)
     tip = (f.base + f.segments)[soft_i]
     d_ends = jnp.minimum(jnp.sum(rel**2, axis=-1), jnp.sum((points[None, :, :] - tip[:, None, :]) ** 2, axis=-1))
     d_soft = jnp.where(on_arc, d_circle, d_ends)

@@ -8,7 +8,8 @@ Obstacle clearance comes in two forms.  The *three-point* metrics (``min_obstacl
 configured ``obstacles.points``) to the obstacle centres, as saved in the trajectory.  The
 *whole-body* metrics (``min_body_distance``, ``min_body_clearance``, ``body_collided``) use the
 distance from each obstacle centre to every link's whole centreline (rigid segments and
-constant-curvature soft arcs, :func:`~hyriso_jax.kinematics.link_distances`, exact), recomputed
+constant-curvature soft arcs, exact: :func:`~hyriso_jax.kinematics.link_distances` for planar robots,
+:func:`~hyriso_jax.spatial_kinematics.link_distances` for spatial ones), recomputed
 from the saved q on the plant's own lengths at every valid save point.  Since the points lie on
 the links, ``min_body_distance ≤ min_obstacle_distance`` always, and ``collided`` implies
 ``body_collided``.  Between save points neither form looks.
@@ -20,7 +21,6 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .kinematics import link_distances
 from .plant import loop_model
 from .simulation import STATUS, Scenario, Trajectory
 
@@ -130,7 +130,8 @@ def body_metrics(traj: Trajectory, scenario: Scenario) -> dict[str, Array]:
     """The whole-body clearance metrics of :func:`run_metrics` alone: ``min_body_distance``,
     ``min_body_distance_per_link`` (links × obstacles), ``min_body_clearance`` and
     ``body_collided``, from the saved q of the valid save points and the plant's lengths
-    (:func:`~hyriso_jax.kinematics.link_distances`, exact; T × links × obstacles distances).
+    (the robot type's ``link_distances`` through :func:`~hyriso_jax.plant.loop_model`, exact;
+    T × links × obstacles distances).
 
     XLA:CPU generates the code of a compiled program as a whole, so adding operations to the
     program of a solve can change the last bits of an implicit solver's steps.
@@ -142,10 +143,8 @@ def body_metrics(traj: Trajectory, scenario: Scenario) -> dict[str, Array]:
         inf = jnp.asarray(jnp.inf, dt)
         return {"min_body_distance": inf, "min_body_clearance": inf, "body_collided": jnp.asarray(False)}
     ob = scenario.obstacles
-    if loop_model(scenario.plant).task_dim != 2:
-        raise ValueError("whole-body clearance: exact for planar robots only so far; for a spatial robot call "
-                         "run_metrics(..., whole_body=False) (the monitored points' distances)")
-    d = jax.vmap(lambda q: link_distances(scenario.plant, q, ob.centers))(traj.q)  # (T, links, obstacles)
+    model = loop_model(scenario.plant)
+    d = jax.vmap(lambda q: model.link_distances(scenario.plant, q, ob.centers))(traj.q)  # (T, links, obstacles)
     per_link = jnp.min(jnp.where(traj.valid[:, None, None], d, jnp.inf), axis=0)
     clearance = jnp.min(per_link - ob.r[None, :])
     return {"min_body_distance": jnp.min(per_link), "min_body_distance_per_link": per_link,

@@ -58,6 +58,11 @@ class AbstractLoopModel(eqx.Module):
         """``(d, n)`` array: J(q) (for the terminal event on a singular Jacobian)."""
 
     @abc.abstractmethod
+    def link_distances(self, robot, q, points):
+        """``(n_links, m)`` array: the distance from each of the ``(m, d)`` points to each whole
+        link, its centreline segment or arc (the whole-body clearance of the metrics)."""
+
+    @abc.abstractmethod
     def link_points(self, robot, q, links: tuple[int, ...], sigmas):
         """``(k, d)`` array: the points at arc fractions ``sigmas`` (an array) of the static
         ``links`` (for the obstacle subtask and its distances)."""
@@ -84,6 +89,9 @@ class PlanarLoopModel(AbstractLoopModel):
 
     def tip_jacobian(self, robot, q):
         return _kin.tip_jacobian(robot, q)
+
+    def link_distances(self, robot, q, points):
+        return _kin.link_distances(robot, q, points)
 
     def link_points(self, robot, q, links, sigmas):
         return _kin.link_points(robot, q, links, sigmas)
@@ -123,6 +131,9 @@ class SpatialLoopModel(AbstractLoopModel):
 
     def tip_jacobian(self, robot, q):
         return _skin.tip_jacobian(robot, q)
+
+    def link_distances(self, robot, q, points):
+        return _skin.link_distances(robot, q, points)
 
     def link_points(self, robot, q, links, sigmas):
         return _skin.link_points(robot, q, links, sigmas)

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._arc_distance import arc_distance_squared
 from .spatial_robot import SpatialRobot
 
 # θ² below which f₁, f₂ use their Taylor series: 0.01 in float64 (θ < 0.1; the truncation after the
@@ -137,6 +138,46 @@ def link_points(robot: SpatialRobot, q: Float[Array, " n"], links: tuple[int, ..
             local = sig * L * bend(sig * bx, sig * by)[1]
         out.append(f.base[i] + f.R[i] @ local)
     return jnp.stack(out)
+
+
+def link_distances(robot: SpatialRobot, q: Float[Array, " n"], points: Float[Array, "m 3"]) -> Float[Array, "n_links m"]:
+    """``(n_links, m)``: the distance from each point to each whole link, in closed form.
+
+    A link is its centreline: a rigid link the segment from its base to its tip, a soft link the
+    constant-curvature arc of its points at arc fractions σ ∈ [0, 1] (a segment at zero bending).
+    In a link's base frame (after its joint) a point is at (x, y, a), a along the link's tangent
+    e_z.  A rigid link's distance is that to the projection onto its segment.  A soft segment
+    bending by (θx, θy) lies in the plane of e_z and u = (θx, θy)/θ, θ = ‖(θx, θy)‖: with
+    b = (x, y)·u and the offset from that plane h² = x² + y² − b², every arc point A has
+    |P − A|² = h² + (in-plane distance)², so the distance is that of the planar arc
+    (``hyriso_jax._arc_distance.arc_distance_squared``) with h² added where the circle's nearest
+    point lies on the arc, else the smaller distance to the base and the tip.  Exact to rounding
+    for any bending, and regular at θ = 0 (b = 0, h² = x² + y²).  Not meant for differentiation
+    (the metrics use it).
+    """
+    s = robot.structure
+    f = link_frames(robot, q)
+    rel = points[None, :, :] - f.base[:, None, :]  # (n_links, m, 3)
+    local = jnp.einsum("lij,lmi->lmj", f.R, rel)  # Rᵀ rel
+    x, y, a = local[..., 0], local[..., 1], local[..., 2]
+    rho2 = x * x + y * y
+    out = []
+    for i in range(s.n_links):
+        L = robot.lengths[i]
+        if s.kinds[i] == "rigid":
+            out.append((a[i] - jnp.clip(a[i], 0.0, L)) ** 2 + rho2[i])
+            continue
+        bx, by = _bending(robot, q, i)
+        th2 = bx * bx + by * by
+        th = jnp.sqrt(jnp.where(th2 > 0, th2, 1.0))
+        b = jnp.where(th2 > 0, (x[i] * bx + y[i] * by) / th, 0.0)
+        th = jnp.where(th2 > 0, th, 0.0)
+        h2 = jnp.maximum(rho2[i] - b * b, 0.0)
+        d_circle, on_arc = arc_distance_squared(a[i], b, th, L)
+        tip = f.base[i] + f.segments[i]
+        d_ends = jnp.minimum(jnp.sum(rel[i] ** 2, axis=-1), jnp.sum((points - tip) ** 2, axis=-1))
+        out.append(jnp.where(on_arc, h2 + d_circle, d_ends))
+    return jnp.sqrt(jnp.stack(out))
 
 
 def link_point(robot: SpatialRobot, q: Float[Array, " n"], link: int, sigma) -> Float[Array, " 3"]:

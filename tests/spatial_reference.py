@@ -180,3 +180,28 @@ def _christoffel(dM, qd):
 def _gravity_vector(chain, q):
     K = jnp.asarray(_soft_diag(chain, "stiffness"))
     return jax.grad(lambda q_: potential_energy(chain, q_) - 0.5 * jnp.sum(K * q_**2))(q)
+
+
+def link_samples(chain, q, n: int = 2001):
+    """Per link, ``(n, 3)`` points of its centreline at arc fractions σ = 0 … 1, in NumPy by the
+    product of exponentials with SciPy's expm (a link's points: the base transform times
+    expm(σ [w, v]×) of its twist), sharing nothing with hyriso_jax or the jax code above."""
+    q = np.asarray(q, float)
+    T = np.eye(4)
+    out = []
+    sig = np.linspace(0.0, 1.0, n)
+
+    def hat(w, v):
+        return np.array([[0.0, -w[2], w[1], v[0]], [w[2], 0.0, -w[0], v[1]], [-w[1], w[0], 0.0, v[2]],
+                         [0.0, 0.0, 0.0, 0.0]])
+
+    for ln, (j, b) in zip(chain["links"], _variables(chain)[0]):
+        if j is not None:
+            u = np.asarray(ln["axis"], float) / np.linalg.norm(ln["axis"])
+            T = T @ scipy.linalg.expm(hat(u * q[j], np.zeros(3)))
+        L = ln["length"]
+        w = np.zeros(3) if ln["kind"] == "rigid" else np.array([-q[b[1]], q[b[0]], 0.0])
+        X = hat(w, np.array([0.0, 0.0, L]))
+        out.append(np.stack([(T @ scipy.linalg.expm(s * X))[:3, 3] for s in sig]))
+        T = T @ scipy.linalg.expm(X)
+    return out
