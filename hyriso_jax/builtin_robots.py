@@ -22,7 +22,7 @@ from importlib.resources import files
 from pathlib import Path
 
 BUILTIN_NAMES = ("paper_2R2S", "RSRRSS", "RRRRSS", "spatial_2R2S")
-CONFIG_KINDS = ("paper", "robots", "sweeps", "tuning", "fig1", "extended")
+CONFIG_KINDS = ("paper", "robots", "sweeps", "tuning", "fig1", "extended", "spatial")
 
 
 def configs_dir() -> Path:

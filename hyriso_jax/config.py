@@ -26,11 +26,12 @@ from .builtin_robots import CONFIG_KINDS, configs_dir
 from .controllers import AdaptiveController, ExactController, NominalController, RobustController
 from .disturbances import ENTRIES, StepForce
 from .parameters import theta
+from .plant import loop_model
 from .robot import BUILTIN_ROBOTS, LinkSpec, Robot, RobotError, builtin_robot, make_robot
 from .runner import RunConfig, with_horizon
 from .simulation import Scenario, SolverConfig
 from .solvers import ESDIRK5, Adams, Rodas4, Tsit5
-from .spatial_robot import SpatialLinkSpec, SpatialRobot, make_spatial_robot
+from .spatial_robot import SpatialLinkSpec, SpatialRobot, make_spatial_robot, spatial_2r2s_robot
 from .subtasks import JointCentring, JointLimits, ObstacleAvoidance
 from .sweep import MAX_SAMPLES, SweepConfig
 from .toml_io import ConfigError, read_run_toml, read_toml, write_toml
@@ -42,7 +43,7 @@ def packaged_config(path_or_name: str | Path) -> Path:
     """``path_or_name`` if it is a file; else the shipped config it names, so that the
     documented paths work from any folder with an installed wheel: ``configs/paper/circle_adaptive.toml``,
     ``paper/circle_adaptive.toml`` or ``paper/circle_adaptive`` all give
-    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: ``CONFIG_KINDS``: paper, robots, sweeps, tuning, fig1, extended).
+    ``hyriso_jax/configs/paper/circle_adaptive.toml`` (kinds: ``CONFIG_KINDS``: paper, robots, sweeps, tuning, fig1, extended, spatial).
     Anything else is returned unchanged (and read_toml reports the missing file)."""
     path = Path(path_or_name)
     if path.is_file() or path.is_absolute():
@@ -197,7 +198,10 @@ def _positive(where: str, x):
 
 _RUN_KEYS = {"name", "description", "robot", "horizon", "q0", "qd0", "reference", "controller", "disturbance",
              "obstacles", "joint_limits", "joint_centring", "solver", "sweep"}  # [sweep]: used by load_sweep only
+# the references of each task dimension (the paper's are planar, the helix spatial)
+_REF_DIMS = {"circle": 2, "paper_circle": 2, "paper_lines": 2, "helix": 3, "waypoints": None, "setpoint": None}
 _REF_KEYS = {"circle": {"kind", "center", "radii", "omega", "phase"},
+             "helix": {"kind", "center", "radius", "omega", "rise", "phase"},
              "waypoints": {"kind", "times", "points"},
              "setpoint": {"kind", "point"},
              "paper_circle": {"kind"}, "paper_lines": {"kind"}}
@@ -206,23 +210,35 @@ _CTRL_KEYS = {"kind", "lam", "ks", "gamma", "rho", "eps", "theta0", "nominal_rob
 _SOLVER_KEYS = {"solver", "rtol", "atol", "max_steps", "n_save", "dt0", "sigma_stop", "qd_stop", "checkpoints"}
 
 
+_SPATIAL_BUILTINS = {"spatial_2R2S": spatial_2r2s_robot}
+
+
 def _resolve_robot(spec, base_dir: Path, where: str):
     if spec in BUILTIN_ROBOTS:
         return builtin_robot(spec)
+    if spec in _SPATIAL_BUILTINS:
+        return _SPATIAL_BUILTINS[spec]()
     for cand in (base_dir / spec, Path(spec)):
         if cand.is_file():
-            robot = robot_from_dict(read_run_toml(cand), str(cand))
-            if isinstance(robot, SpatialRobot):
-                raise ConfigError(f"{where}: {str(cand)!r} is a spatial robot; run, sweep and tuning configs take planar "
-                                  "robots so far (in Python, hyriso_jax.simulate runs a spatial robot's closed loop)")
-            return robot
-    raise ConfigError(f"{where}: {spec!r} is neither a built-in robot ({sorted(BUILTIN_ROBOTS)}) nor a robot TOML file")
+            return robot_from_dict(read_run_toml(cand), str(cand))
+    raise ConfigError(f"{where}: {spec!r} is neither a built-in robot ({sorted([*BUILTIN_ROBOTS, *_SPATIAL_BUILTINS])}) "
+                      "nor a robot TOML file")
 
 
-def _reference(where: str, d: dict):
+def task_dim(robot) -> int:
+    """d, the dimension of ``robot``'s task space (2 planar, 3 spatial): the length of every
+    point, centre and force in a run config for it."""
+    return loop_model(robot).task_dim
+
+
+def _reference(where: str, d: dict, dim: int = 2):
     kind = d.get("kind")
     if kind not in _REF_KEYS:
         raise ConfigError(f"{where}.kind: unknown reference {kind!r}; allowed: {sorted(_REF_KEYS)}")
+    if _REF_DIMS[kind] not in (None, dim):
+        allowed = sorted(k for k, v in _REF_DIMS.items() if v in (None, dim))
+        raise ConfigError(f"{where}.kind: {kind!r} is a {_REF_DIMS[kind]}D reference and this robot's task space is "
+                          f"{dim}D; allowed: {allowed}")
     _check_keys(where, d, _REF_KEYS[kind])
     if kind == "paper_circle":
         return R.paper_circle()
@@ -238,20 +254,27 @@ def _reference(where: str, d: dict):
             if k in d:
                 kw[k] = _finite(f"{where}.{k}", _number(f"{where}.{k}", d[k]))
         return _build(where, R.Circle, **kw)
+    if kind == "helix":
+        _check_keys(where, d, _REF_KEYS[kind], {"kind", "center", "radius", "omega"})
+        kw = {"center": _finite(f"{where}.center", _vector(f"{where}.center", d["center"], 3))}
+        for k in ("radius", "omega", "rise", "phase"):
+            if k in d:
+                kw[k] = _finite(f"{where}.{k}", _number(f"{where}.{k}", d[k]))
+        return _build(where, R.Helix, **kw)
     if kind == "waypoints":
         _check_keys(where, d, _REF_KEYS[kind], {"kind", "times", "points"})
         times = _finite(f"{where}.times", _vector(f"{where}.times", d["times"]))
         if not isinstance(d["points"], list):
-            raise ConfigError(f"{where}.points: expected an array of [x, y] pairs")
-        points = np.stack([_finite(f"{where}.points[{i}]", _vector(f"{where}.points[{i}]", p, 2))
-                           for i, p in enumerate(d["points"])]) if d["points"] else np.zeros((0, 2))
+            raise ConfigError(f"{where}.points: expected an array of points ({dim} numbers each)")
+        points = np.stack([_finite(f"{where}.points[{i}]", _vector(f"{where}.points[{i}]", p, dim))
+                           for i, p in enumerate(d["points"])]) if d["points"] else np.zeros((0, dim))
         if len(points) != len(times) or len(times) < 1:
             raise ConfigError(f"{where}: times and points must have the same (non-zero) length, got {len(times)} and {len(points)}")
         if np.any(np.diff(times) <= 0):
             raise ConfigError(f"{where}.times: must be strictly increasing, got {times.tolist()}")
         return _build(where, R.Waypoints, times, points)
     _check_keys(where, d, _REF_KEYS[kind], {"kind", "point"})
-    return _build(where, R.SetPoint, _finite(f"{where}.point", _vector(f"{where}.point", d["point"], 2)))
+    return _build(where, R.SetPoint, _finite(f"{where}.point", _vector(f"{where}.point", d["point"], dim)))
 
 
 def _build(where: str, cls, *args, **kw):
@@ -419,7 +442,8 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
     for sec in ("reference", "controller"):
         if not isinstance(data[sec], dict):
             raise ConfigError(f"{src}: [{sec}] must be a table")
-    reference = _reference(f"{src}: reference", data["reference"])
+    dim = task_dim(robot)
+    reference = _reference(f"{src}: reference", data["reference"], dim)
     controller = _controller(f"{src}: controller", data["controller"], robot, base_dir)
 
     disturbance = None
@@ -432,7 +456,7 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         entry = d.get("entry", "physical")
         if entry not in ENTRIES:
             raise ConfigError(f"{w}.entry: unknown {entry!r}; allowed: {list(ENTRIES)}")
-        force = _finite(f"{w}.force", _vector(f"{w}.force", d["force"], 2))
+        force = _finite(f"{w}.force", _vector(f"{w}.force", d["force"], dim))
         onset = _finite(f"{w}.onset", _number(f"{w}.onset", d.get("onset", 0.0)))
         disturbance = _build(w, StepForce, force, onset, entry=entry)
 
@@ -442,8 +466,8 @@ def run_from_dict(data: Mapping[str, Any], source: str = "<run>", base_dir: Path
         w = f"{src}: obstacles"
         _check_keys(w, d, {"centers", "r", "R", "points", "subtask", "weight", "softening"}, {"centers", "r", "R", "points"})
         if not isinstance(d["centers"], list) or not d["centers"]:
-            raise ConfigError(f"{w}.centers: expected an array of [x, y] pairs")
-        centers = np.stack([_finite(f"{w}.centers[{i}]", _vector(f"{w}.centers[{i}]", c, 2)) for i, c in enumerate(d["centers"])])
+            raise ConfigError(f"{w}.centers: expected an array of points ({dim} numbers each)")
+        centers = np.stack([_finite(f"{w}.centers[{i}]", _vector(f"{w}.centers[{i}]", c, dim)) for i, c in enumerate(d["centers"])])
         r, R = (_finite(f"{w}.{k}", _scalar_or_vector(f"{w}.{k}", d[k])) for k in ("r", "R"))
         for k, v in (("r", r), ("R", R)):
             if np.ndim(v) == 1 and len(v) != len(centers):

@@ -63,6 +63,10 @@ class AbstractLoopModel(eqx.Module):
         link, its centreline segment or arc (the whole-body clearance of the metrics)."""
 
     @abc.abstractmethod
+    def robot_shape(self, robot, q):
+        """``(n_links, k, d)`` array: points along every link, σ from 0 to 1 (for drawing)."""
+
+    @abc.abstractmethod
     def link_points(self, robot, q, links: tuple[int, ...], sigmas):
         """``(k, d)`` array: the points at arc fractions ``sigmas`` (an array) of the static
         ``links`` (for the obstacle subtask and its distances)."""
@@ -92,6 +96,9 @@ class PlanarLoopModel(AbstractLoopModel):
 
     def link_distances(self, robot, q, points):
         return _kin.link_distances(robot, q, points)
+
+    def robot_shape(self, robot, q):
+        return _kin.robot_shape(robot, q)
 
     def link_points(self, robot, q, links, sigmas):
         return _kin.link_points(robot, q, links, sigmas)
@@ -134,6 +141,9 @@ class SpatialLoopModel(AbstractLoopModel):
 
     def link_distances(self, robot, q, points):
         return _skin.link_distances(robot, q, points)
+
+    def robot_shape(self, robot, q):
+        return _skin.robot_shape(robot, q)
 
     def link_points(self, robot, q, links, sigmas):
         return _skin.link_points(robot, q, links, sigmas)

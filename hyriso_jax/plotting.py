@@ -61,11 +61,16 @@ def draw_error_norms(ax, t: np.ndarray, errors: Mapping[str, np.ndarray], title=
 
 
 def save_run_figures(out: Path, run: Mapping[str, np.ndarray], kinds, obstacles=None, name="run") -> list[Path]:
-    """``pose.png`` and ``error.png`` of one run (``run`` holds t, x, xd, e, shapes)."""
+    """``pose.png`` and ``error.png`` of one run (``run`` holds t, x, xd, e, shapes); the poses
+    of a spatial run (3D shapes) in 3D (:func:`draw_poses_3d`)."""
     out = Path(out)
-    fig = Figure(figsize=(5, 5))
-    draw_poses(fig.add_subplot(), run["shapes"], kinds, run["x"], run["xd"], obstacles, name)
-    fig.tight_layout()
+    if run["shapes"].shape[-1] == 3:
+        fig = Figure(figsize=(5.5, 5.5))
+        draw_poses_3d(fig.add_subplot(projection="3d"), run["shapes"], kinds, run["x"], name, run["xd"], obstacles)
+    else:
+        fig = Figure(figsize=(5, 5))
+        draw_poses(fig.add_subplot(), run["shapes"], kinds, run["x"], run["xd"], obstacles, name)
+        fig.tight_layout()
     p1 = out / "pose.png"
     fig.savefig(p1, dpi=110)
     fig = Figure(figsize=(6, 3))
@@ -138,14 +143,17 @@ def save_ecdf(path: Path, series: Mapping[str, np.ndarray], xlabel: str, log: bo
     fig.savefig(path, dpi=110)
 
 
-def draw_poses_3d(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | None = None, title=""):
+def draw_poses_3d(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | None = None, title="",
+                  xd: np.ndarray | None = None, obstacles=None):
     """Draw a spatial robot's poses on a 3D axes (``projection="3d"``), in the style of
     :func:`draw_poses`.
 
     Args:
         shapes: ``(k, n_links, m, 3)`` robot shapes at k instants (first = initial, last = final).
         kinds: link kinds ("rigid"/"soft").
-        x: optional ``(T, 3)`` tip path.
+        x: optional ``(T, 3)`` tip path; xd: optional ``(T, 3)`` reference.
+        obstacles: optional ``(centers (m, 3), r (m,), R (m,))``: spheres of radius r (solid)
+            and R (wire).
     """
     k = shapes.shape[0]
     for j in range(k):
@@ -153,10 +161,22 @@ def draw_poses_3d(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | 
         for i, kind in enumerate(kinds):
             lw = 3.0 if kind == "rigid" else 1.8
             ax.plot(shapes[j, i, :, 0], shapes[j, i, :, 1], shapes[j, i, :, 2], color=color, lw=lw)
+    if xd is not None:
+        ax.plot(xd[:, 0], xd[:, 1], xd[:, 2], color="red", lw=1.2, label="reference")
     if x is not None:
         ax.plot(x[:, 0], x[:, 1], x[:, 2], color="green", lw=1.2, label="tip")
+    if obstacles is not None:
+        u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
+        sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
+        for c, r, R in zip(*obstacles):
+            ax.plot_surface(*(c[:, None, None] + r * sphere), color="k", alpha=0.5, linewidth=0)
+            ax.plot_wireframe(*(c[:, None, None] + R * sphere), color="k", lw=0.3, alpha=0.3)
     ax.plot([0], [0], [0], "ks", ms=6)
-    pts = shapes.reshape(-1, 3)
+    pts = [shapes.reshape(-1, 3)] + ([] if xd is None else [xd[np.all(np.isfinite(xd), axis=1)]])
+    if obstacles is not None:  # each sphere's six extreme points
+        for c, r in zip(obstacles[0], obstacles[1]):
+            pts.append(np.asarray(c)[None] + float(r) * np.concatenate([np.eye(3), -np.eye(3)]))
+    pts = np.concatenate(pts)
     half = 0.5 * float(np.max(np.ptp(pts, axis=0))) + 1e-9
     mid = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
     ax.set_xlim(mid[0] - half, mid[0] + half)

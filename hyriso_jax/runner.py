@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._atomic import atomic_write_bytes, atomic_write_text, remove_stale_temporaries  # noqa: F401 (re-exported)
-from .kinematics import robot_shape
 from .metrics import body_metrics, run_metrics, status_name
+from .plant import loop_model
 from .plotting import save_run_figures
 from .programs import ProgramCache
 from .simulation import Scenario, SolverConfig, Trajectory, resolve_solver, simulate
@@ -131,7 +131,8 @@ def to_jsonable(x):
 @filter_jit
 def _robot_shapes(robot, q):
     """The robot's shape at each row of ``q`` (one program, not an op-by-op vmap)."""
-    return jax.vmap(lambda qi: robot_shape(robot, qi))(q)
+    model = loop_model(robot)
+    return jax.vmap(lambda qi: model.robot_shape(robot, qi))(q)
 
 
 def trajectory_arrays(result: RunResult, scenario: Scenario, n_poses: int = 8) -> dict[str, np.ndarray]:

@@ -60,13 +60,17 @@ def _positions(robot: SpatialRobot):
     return lambda q: (body_points(robot, q), body_rotations(robot, q))
 
 
+def _angular(R, dR):
+    """``vee(Rᵀ ∂_n R)`` per body, ``(nr, n, 3)``."""
+    return _vee(jnp.einsum("bki,bkjn->bnij", R, dR))
+
+
 def body_jacobians(robot: SpatialRobot, q: Float[Array, " n"]):
     """``(J, Jb)``: the point bodies' Jacobians ``(nb, 3, n)`` and the rigid links' body-frame
     angular Jacobians ``(nr, 3, n)`` (column j: ``vee(Rᵀ ∂_j R)``)."""
     f = _positions(robot)
     (_, R), (J, dR) = f(q), jax.jacfwd(f)(q)
-    Jb = _vee(jnp.einsum("bki,bkjn->bnij", R, dR))  # Rᵀ ∂_n R, (nr, n, 3)
-    return J, jnp.swapaxes(Jb, 1, 2)
+    return J, jnp.swapaxes(_angular(R, dR), 1, 2)
 
 
 def _second_order(robot: SpatialRobot, q):
@@ -77,7 +81,7 @@ def _second_order(robot: SpatialRobot, q):
     first = lambda q_: (jax.jacfwd(f)(q_),) * 2  # noqa: E731  (value as aux)
     (H, ddR), (J, dR) = jax.jacfwd(first, has_aux=True)(q)
     R = body_rotations(robot, q)
-    Jb = _vee(jnp.einsum("bki,bkjn->bnij", R, dR))
+    Jb = _angular(R, dR)
     dJb = _vee(jnp.einsum("bkim,bkjn->bnmij", dR, dR) + jnp.einsum("bki,bkjnm->bnmij", R, ddR))
     return J, H, jnp.swapaxes(Jb, 1, 2), jnp.moveaxis(dJb, -1, 1)
 

@@ -375,10 +375,6 @@ def spatial_from_planar(robot: Robot) -> SpatialRobot:
     gx, gy = np.asarray(robot.gravity, dtype=float).tolist()
     groups = dict(zip(s.group_names, np.asarray(robot.gains, dtype=float).tolist()))
     ee = names[s.ee_idx] if s.ee_idx >= 0 else None
-    used = {n for ln in links for n in (ln.mass, ln.inertia, ln.stiffness, ln.damping, ln.motor_mass) if n is not None}
-    used |= {ee} if ee else set()
-    # a planar link-1 motor is ignored, so it is not a parameter: nothing unused is passed on
-    shared = {k: v for k, v in shared.items() if k in used}
     return make_spatial_robot(links, groups, ee, shared, (gx, 0.0, gy), name=f"{s.name}_spatial")
 
 

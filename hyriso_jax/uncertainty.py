@@ -43,7 +43,7 @@ class UncertaintyModel(eqx.Module):
         a, b: the distribution parameters (rel / σ / low, and high).
         q0_halfwidth: ``(α,)`` uniform perturbation of q(0) [rad].
         force_rel: relative uniform perturbation of the step-force magnitude.
-        force_angle: uniform perturbation of its direction [rad].
+        force_angle: uniform perturbation of its direction [rad] (of a spatial force: about the z axis).
         onset_halfwidth: uniform perturbation of its onset time [s].
         obstacle_halfwidth: uniform perturbation of each obstacle coordinate [m].
     """
@@ -84,7 +84,7 @@ class UncertaintyModel(eqx.Module):
             ang = self.force_angle * u[1]
             c, s_ = jnp.cos(ang), jnp.sin(ang)
             f = sc.disturbance.force * (1.0 + self.force_rel * u[0])
-            f = jnp.stack([c * f[0] - s_ * f[1], s_ * f[0] + c * f[1]])
+            f = jnp.concatenate([jnp.stack([c * f[0] - s_ * f[1], s_ * f[0] + c * f[1]]), f[2:]])  # 3D: about z
             sc = eqx.tree_at(lambda s: (s.disturbance.force, s.disturbance.onset), sc,
                              (f, sc.disturbance.onset + self.onset_halfwidth * u[2]))
         # shift every obstacle set in the scenario (the monitored one and the subtask alike)

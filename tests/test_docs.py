@@ -115,7 +115,7 @@ def test_every_key_table_is_checked():
                "optimizer", "tune.solver", "disturbance", "obstacles", "obstacles.points", "joint_limits", "joint_centring", "run.sweep",
                "uncertainty.q0", "uncertainty.disturbance", "uncertainty.obstacles", "scenarios", "cluster",
                "links.spatial"}
-    checked |= {f"reference.{k}" for k in ("circle", "waypoints", "setpoint", "paper_circle", "paper_lines")}
+    checked |= {f"reference.{k}" for k in ("circle", "helix", "waypoints", "setpoint", "paper_circle", "paper_lines")}
     assert {name for kind, name in TABLES if kind == "keys"} == checked
 
 

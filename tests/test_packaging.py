@@ -125,7 +125,7 @@ def test_shipped_configs_from_an_empty_folder(tmp_path, monkeypatch):
     assert load_robot("robots/RSRRSS").structure == hyriso_jax.rsrrss_robot().structure
 
 
-_LOADERS = {"paper": "load_run", "fig1": "load_run", "extended": "load_run", "robots": "load_robot", "sweeps": "load_sweep",
+_LOADERS = {"paper": "load_run", "fig1": "load_run", "extended": "load_run", "spatial": "load_run", "robots": "load_robot", "sweeps": "load_sweep",
             "tuning": "load_tune"}
 
 

@@ -252,16 +252,34 @@ def test_one_compile_serves_every_parameter_value():
 # ---------------------------------------------------------------------------------------------
 
 
-def test_shipped_spatial_robot_loads_and_run_configs_refuse_it(tmp_path):
+def test_shipped_spatial_robot_loads_and_run_configs_take_it_with_3d_references(tmp_path):
+    """A run config with a spatial robot: a planar reference is refused naming the allowed kinds,
+    2D centres and forces are refused naming the field; the spatial file loads."""
     loaded = load_robot("robots/spatial_2R2S")
     assert loaded.structure == hj.spatial_2r2s_robot().structure and loaded.n_vars == 6
     assert loaded.describe().startswith("spatial robot 'spatial_2R2S'")
     run = tmp_path / "run.toml"
     robot_file = hj.builtin_robots.configs_dir() / "robots" / "spatial_2R2S.toml"
-    run.write_text(f'robot = "{robot_file}"\nhorizon = 1.0\nq0 = [0, 0, 0, 0, 0, 0]\n'
-                   '[reference]\nkind = "paper_circle"\n[controller]\nkind = "adaptive"\n')
-    with pytest.raises(ConfigError, match="spatial robot; run, sweep and tuning configs take planar robots so far"):
+    head = f'robot = "{robot_file}"\nhorizon = 1.0\nq0 = [0, 0, 0, 0, 0, 0]\n[controller]\nkind = "adaptive"\n'
+    run.write_text(head + '[reference]\nkind = "paper_circle"\n')
+    with pytest.raises(ConfigError, match=r"reference\.kind: 'paper_circle' is a 2D reference and this robot's task "
+                                          r"space is 3D; allowed: \['helix', 'setpoint', 'waypoints'\]"):
         load_run(run)
+    helix = '[reference]\nkind = "helix"\ncenter = [0, 0, 3]\nradius = 0.5\nomega = 1.0\n'
+    run.write_text(head + helix + '[disturbance]\nkind = "step"\nforce = [1.0, 0.0]\n')
+    with pytest.raises(ConfigError, match=r"disturbance\.force: expected 3 numbers"):
+        load_run(run)
+    run.write_text(head + helix + '[obstacles]\ncenters = [[0.5, 1.0]]\nr = 0.1\nR = 0.2\npoints = [{link = 4, sigma = 1.0}]\n')
+    with pytest.raises(ConfigError, match=r"obstacles\.centers\[0\]: expected 3 numbers"):
+        load_run(run)
+    run.write_text(head + helix)
+    sc = load_run(run).scenario
+    assert isinstance(sc.plant, hj.SpatialRobot) and isinstance(sc.reference, hj.Helix)
+    np.testing.assert_array_equal(sc.reference(jnp.asarray(0.0)), [0.0, 0.5, 3.0])
+    planar = tmp_path / "planar.toml"
+    planar.write_text('robot = "paper_2R2S"\nhorizon = 1.0\nq0 = [0, 0, 0, 0]\n[controller]\nkind = "adaptive"\n' + helix)
+    with pytest.raises(ConfigError, match=r"'helix' is a 3D reference and this robot's task space is 2D"):
+        load_run(planar)
     bad = tmp_path / "bad.toml"
     bad.write_text('space = "3d"\n[groups]\na = 1.0\n[[links]]\nkind = "rigid"\njoint = "fixed"\nlength = 1\nmass = 1\n')
     with pytest.raises(ConfigError, match=r"space: unknown '3d'; allowed: \['planar', 'spatial'\]"):
