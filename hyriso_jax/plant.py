@@ -118,23 +118,24 @@ class SpatialLoopModel(AbstractLoopModel):
     task_dim = 3
 
     def kinematics(self, robot, q, qd):
-        return _array(q, q[0]), _array(qd, q[0])
+        qa = _array(q, q[0])
+        return qa, _array(qd, q[0]), _sdyn.second_order(robot, qa)  # one pass serves M, the bias and Y₂
 
     def tip(self, robot, ck):
-        q, qd = ck
+        q, qd, _ = ck
         x = _skin.tip_position(robot, q)
         J, Jdot = jax.jvp(lambda q_: _skin.tip_jacobian(robot, q_), (q,), (qd,))
         return _u.unstack(x), _rows(J), _rows(Jdot)
 
     def mass_and_bias(self, robot, ck, q, qd):
-        qa, qda = ck
-        M = _sdyn.mass_matrix(robot, qa)
-        bias = _sdyn.inverse_dynamics(robot, qa, qda, qda, jnp.zeros_like(qa))
+        qa, qda, so = ck
+        M = _sdyn.mass_matrix(robot, qa, so)
+        bias = _sdyn.inverse_dynamics(robot, qa, qda, qda, jnp.zeros_like(qa), so)
         return _rows(M), _u.unstack(bias)
 
     def parameter_forces(self, robot, ck, q, v, a):
-        qa, qda = ck
-        return _rows(_sdyn.parameter_forces(robot, qa, qda, _array(v, qa), _array(a, qa)))
+        qa, qda, so = ck
+        return _rows(_sdyn.parameter_forces(robot, qa, qda, _array(v, qa), _array(a, qa), so))
 
     def tip_jacobian(self, robot, q):
         return _skin.tip_jacobian(robot, q)

@@ -22,6 +22,8 @@ every Θ₂ entry (φ_k, g).  The tests check all of this against an independent
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,17 +75,29 @@ def body_jacobians(robot: SpatialRobot, q: Float[Array, " n"]):
     return J, jnp.swapaxes(_angular(R, dR), 1, 2)
 
 
-def _second_order(robot: SpatialRobot, q):
-    """``(J, H, Jb, dJb)``: point Jacobians, their derivatives ``H = ∂²x_b/∂q²`` ``(nb, 3, n, n)``,
-    the body-frame angular Jacobians and their derivatives ``(nr, 3, n, n)`` ([..., j, k] = ∂_k of
-    column j), from one nested forward-mode pass over the kinematics."""
+class SecondOrder(NamedTuple):
+    """The bodies' kinematic derivatives at one q that the dynamics are built from
+    (:func:`second_order`): point Jacobians ``J`` ``(nb, 3, n)``, their derivatives
+    ``H = ∂²x_b/∂q²`` ``(nb, 3, n, n)``, the rigid links' body-frame angular Jacobians ``Jb``
+    ``(nr, 3, n)`` and their derivatives ``dJb`` ``(nr, 3, n, n)`` ([..., j, k] = ∂_k of column j)."""
+
+    J: Float[Array, "nb 3 n"]
+    H: Float[Array, "nb 3 n n"]
+    Jb: Float[Array, "nr 3 n"]
+    dJb: Float[Array, "nr 3 n n"]
+
+
+def second_order(robot: SpatialRobot, q: Float[Array, " n"]) -> SecondOrder:
+    """The :class:`SecondOrder` kinematics at q, from one nested forward-mode pass over the body
+    positions and frames.  The dynamics functions take it as ``kinematics`` to share one pass
+    (the closed loop computes it once per evaluation of the vector field)."""
     f = _positions(robot)
     first = lambda q_: (jax.jacfwd(f)(q_),) * 2  # noqa: E731  (value as aux)
     (H, ddR), (J, dR) = jax.jacfwd(first, has_aux=True)(q)
     R = body_rotations(robot, q)
     Jb = _angular(R, dR)
     dJb = _vee(jnp.einsum("bkim,bkjn->bnmij", dR, dR) + jnp.einsum("bki,bkjnm->bnmij", R, ddR))
-    return J, H, jnp.swapaxes(Jb, 1, 2), jnp.moveaxis(dJb, -1, 1)
+    return SecondOrder(J, H, jnp.swapaxes(Jb, 1, 2), jnp.moveaxis(dJb, -1, 1))
 
 
 def _christoffel(dM, qd):
@@ -97,7 +111,7 @@ def _rotation_dM(E, Jb, dJb):
     return jnp.einsum("cik,cd,dj->ijk", dJb, E, Jb) + jnp.einsum("ci,cd,djk->ijk", Jb, E, dJb)
 
 
-def _unit_terms(robot: SpatialRobot, q, qd, v, a):
+def _unit_terms(robot: SpatialRobot, q, qd, v, a, kinematics: SecondOrder | None = None):
     """``(n, n_params)`` per-parameter generalized forces of the inertial terms and gravity:
     column k is ``M_k a + C_k(q̇) v + G_k`` for the bodies of parameter k at unit value.
 
@@ -105,7 +119,7 @@ def _unit_terms(robot: SpatialRobot, q, qd, v, a):
     a rotational inertia with body-frame direction E gives ``M_E a + C_E(q̇) v``,
     ``M_E = J_bᵀ E J_b``, C_E the Christoffel symbols of M_E."""
     s = robot.structure
-    J, H, Jb, dJb = _second_order(robot, q)
+    J, H, Jb, dJb = second_order(robot, q) if kinematics is None else kinematics
     acc = jnp.einsum("bcn,n->bc", J, a) + jnp.einsum("bcnm,n,m->bc", H, qd, v) - robot.gravity
     point = jnp.einsum("bcn,bc->bn", J, acc)  # (nb, n)
     W = jnp.zeros((s.n_vars, len(s.param_names)), q.dtype)
@@ -117,11 +131,12 @@ def _unit_terms(robot: SpatialRobot, q, qd, v, a):
 
 
 def parameter_forces(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"],
-                     a: Float[Array, " n"]) -> Float[Array, "n n_params"]:
+                     a: Float[Array, " n"], kinematics: SecondOrder | None = None) -> Float[Array, "n n_params"]:
     """``(n, n_params)``: W with ``W φ = M a + C(q, q̇) v + D v + K q + G`` (the dynamics are linear
-    in φ; one column per physical parameter: the generalized force of its bodies per unit value)."""
+    in φ; one column per physical parameter: the generalized force of its bodies per unit value).
+    ``kinematics``: :func:`second_order` at q, if already computed."""
     s = robot.structure
-    W = _unit_terms(robot, q, qd, v, a)
+    W = _unit_terms(robot, q, qd, v, a, kinematics)
     for i in range(s.n_links):
         bv = np.array(s.bend_var[i], dtype=int)
         if s.damping_idx[i] >= 0:
@@ -131,9 +146,10 @@ def parameter_forces(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array
     return W
 
 
-def mass_matrix(robot: SpatialRobot, q: Float[Array, " n"]) -> Float[Array, "n n"]:
-    """``(n, n)``: M(q), symmetric positive semi-definite (definite when every motion of q moves mass)."""
-    J, Jb = body_jacobians(robot, q)
+def mass_matrix(robot: SpatialRobot, q: Float[Array, " n"], kinematics: SecondOrder | None = None) -> Float[Array, "n n"]:
+    """``(n, n)``: M(q), symmetric positive semi-definite (definite when every motion of q moves
+    mass).  ``kinematics``: :func:`second_order` at q, if already computed (only its J and Jb are used)."""
+    J, Jb = body_jacobians(robot, q) if kinematics is None else (kinematics.J, kinematics.Jb)
     M = jnp.einsum("b,bci,bcj->ij", _point_masses(robot), J, J)
     for b, E, k in _rotation_columns(robot):
         M = M + robot.values[k] * (Jb[b].T @ jnp.asarray(E, q.dtype) @ Jb[b])
@@ -143,7 +159,7 @@ def mass_matrix(robot: SpatialRobot, q: Float[Array, " n"]) -> Float[Array, "n n
 def coriolis_matrix(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array, " n"]) -> Float[Array, "n n"]:
     """``(n, n)``: C(q, q̇) from the Christoffel symbols of M (``Ṁ − 2C`` skew-symmetric): a point
     body's are ``m J_bᵀ H_b[q̇, ·]``, a rotational inertia's those of its ``M_E``."""
-    J, H, Jb, dJb = _second_order(robot, q)
+    J, H, Jb, dJb = second_order(robot, q)
     C = jnp.einsum("b,bcn,bcjm,j->nm", _point_masses(robot), J, H, qd)
     for b, E, k in _rotation_columns(robot):
         C = C + robot.values[k] * _christoffel(_rotation_dM(jnp.asarray(E, q.dtype), Jb[b], dJb[b]), qd)
@@ -200,9 +216,9 @@ def potential_energy(robot: SpatialRobot, q: Float[Array, " n"]) -> Float[Array,
 
 
 def inverse_dynamics(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"],
-                     a: Float[Array, " n"]) -> Float[Array, " n"]:
+                     a: Float[Array, " n"], kinematics: SecondOrder | None = None) -> Float[Array, " n"]:
     """``(n,)``: M a + C(q, q̇) v + D v + K q + G (physical, unscaled) = W(q, q̇, v, a) φ."""
-    return parameter_forces(robot, q, qd, v, a) @ robot.values
+    return parameter_forces(robot, q, qd, v, a, kinematics) @ robot.values
 
 
 def spatial_regressor(robot: SpatialRobot, q: Float[Array, " n"], qd: Float[Array, " n"], v: Float[Array, " n"],
