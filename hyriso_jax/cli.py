@@ -135,14 +135,18 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+# hyriso_jax.gallery.PARTS (a test keeps them equal; the parser imports nothing heavy)
+GALLERY_PARTS = ("fig1", "vertical", "limits", "spatial")
+
+
 def _cmd_gallery(args) -> int:
-    from .gallery import gallery
+    from .gallery import PARTS, gallery
     from .sweep import SweepError
 
     if args.samples < 0:
         raise SystemExit(f"hyriso gallery: error: --samples: expected a whole number >= 0, got {args.samples}")
     try:
-        res = gallery(Path(args.out), parts=args.parts or ("fig1", "vertical", "limits"), samples=args.samples,
+        res = gallery(Path(args.out), parts=args.parts or PARTS, samples=args.samples,
                       quick=args.quick, progress=not args.no_progress, programs=_program_cache())
     except SweepError as exc:
         print(f"hyriso: error: {exc}", file=sys.stderr)
@@ -278,13 +282,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "else the package's own)")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
     rp.set_defaults(func=_cmd_reproduce)
-    ga = sub.add_parser("gallery", help="beyond the paper: the Fig. 1 designs, the vertical plane, joint limits; "
+    ga = sub.add_parser("gallery", help="beyond the paper: the Fig. 1 designs, the vertical plane, joint limits, a "
+                                       "spatial robot; "
                                        "figures, verdicts, ±20 %% sweeps; write gallery.md")
     ga.add_argument("--out", default="gallery",
                     help="output folder (default gallery/; re-run the same command to resume: finished runs are read "
                          "back, sweeps resume from their chunks)")
-    ga.add_argument("--parts", nargs="+", choices=("fig1", "vertical", "limits"),
-                    help="which scenarios (default: all three)")
+    ga.add_argument("--parts", nargs="+", choices=GALLERY_PARTS, help="which scenarios (default: all four)")
     ga.add_argument("--samples", type=int, default=64, help="plants per ±20 %% sweep (default 64; 0: no sweeps)")
     ga.add_argument("--quick", action="store_true", help="horizons of at most 8 s, no disturbed runs (a smoke run)")
     ga.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -1,7 +1,9 @@
 """Beyond the paper's runs (``hyriso gallery``): the Fig. 1 designs in closed loop, the paper's
-robot in the vertical plane, and bending limits held by the joint-limit subtask.
+robot in the vertical plane, bending limits held by the joint-limit subtask, and a spatial robot
+avoiding a sphere.
 
-Every scenario is a shipped config (``configs/fig1``, ``configs/extended``, ``configs/sweeps``);
+Every scenario is a shipped config (``configs/fig1``, ``configs/extended``, ``configs/spatial``,
+``configs/sweeps``);
 this module runs them, judges them by rules fixed here before any run, and writes the figures,
 ``gallery.json`` and ``gallery.md``.
 
@@ -16,6 +18,10 @@ Verdicts (the same three words as :mod:`hyriso_jax.paper`):
   (violation = 0, the run succeeded) and the tracking converges (final error ≤ ``FINAL_ERROR``).
   Reproduced if every condition holds (on ≥ 90 % of the plants of a sweep), and so on, as in
   :mod:`hyriso_jax.study`.
+* **The spatial demonstration** (:func:`judge_collision`): per controller, without the obstacle
+  subtask some part of the arm comes within the sphere's r (``body_collided``, the exact
+  whole-body clearance); with it none does (the run succeeded) and the tip tracks the helix
+  (RMS error after the transient ≤ ``SPATIAL_TRACKING``).
 * **The Fig. 1 designs** get no verdict: their table reports each run's status and errors, and
   each design's sweep its failure rate and error quantiles.
 """
@@ -32,7 +38,7 @@ import numpy as np
 
 from .config import load_run, load_sweep
 from .paper import shortened
-from .plotting import save_coordinate_figure, save_ecdf, save_error_figure, save_pose_grid
+from .plotting import save_coordinate_figure, save_ecdf, save_error_figure, save_pose_grid, save_spatial_pose_grid
 from .programs import ProgramCache
 from .runner import (
     RunConfig,
@@ -47,19 +53,22 @@ from .runner import (
 from .study import _claim, _ok, judge_a, judge_b, nominal_table, table_from_results
 from .sweep import check_sweep_folder, load_results, run_sweep
 
-PARTS = ("fig1", "vertical", "limits")
+PARTS = ("fig1", "vertical", "limits", "spatial")
 FIG1_DESIGNS = ("RSRRSS_arc", "RRRRSS_arc")
 CONTROLLERS = ("adaptive", "robust")
 PLANES = {"horizontal": "paper/circle_{c}{d}", "vertical": "extended/vertical_circle_{c}{d}"}
 LIMIT_RUNS = {"without": "extended/lines_{c}_limits", "with": "extended/lines_{c}_limits_subtask"}
+SPATIAL_RUNS = {"without": "spatial/helix_{c}", "with": "spatial/helix_{c}_subtask"}
 SWEEPS = {
     "fig1": {d: f"sweeps/{d}_circle_pm20" for d in FIG1_DESIGNS},
     "vertical": {"horizontal": "sweeps/circle_pm20", "horizontal_disturbed": "sweeps/circle_disturbed_pm20",
                  "vertical": "sweeps/vertical_circle_pm20", "vertical_disturbed": "sweeps/vertical_circle_disturbed_pm20"},
     "limits": {"without": "sweeps/lines_limits_pm20", "with": "sweeps/lines_limits_subtask_pm20"},
+    "spatial": {"without": "sweeps/spatial_helix_pm20", "with": "sweeps/spatial_helix_subtask_pm20"},
 }
 QUICK_HORIZON = 8.0  # --quick: every run and sweep on at most 8 s (the paper's force acts from 8 s: (b) is not judged)
 FINAL_ERROR = 0.01  # [m] "the tracking converges": the error at t₁ with the joint-limit subtask
+SPATIAL_TRACKING = 0.1  # [m] "the tip tracks the helix": RMS error after the transient with the obstacle subtask
 
 
 def _run_names(part: str) -> dict[str, str]:
@@ -70,8 +79,9 @@ def _run_names(part: str) -> dict[str, str]:
     if part == "vertical":
         return {Path(tpl.format(c=c, d=d)).name: tpl.format(c=c, d=d)
                 for tpl in PLANES.values() for d in ("", "_disturbed") for c in CONTROLLERS}
-    if part == "limits":
-        return {Path(tpl.format(c=c)).name: tpl.format(c=c) for tpl in LIMIT_RUNS.values() for c in CONTROLLERS}
+    if part in ("limits", "spatial"):
+        runs = LIMIT_RUNS if part == "limits" else SPATIAL_RUNS
+        return {Path(tpl.format(c=c)).name: tpl.format(c=c) for tpl in runs.values() for c in CONTROLLERS}
     raise ValueError(f"gallery part: unknown {part!r}; allowed: {list(PARTS)}")
 
 
@@ -106,14 +116,37 @@ def judge_limits(without: Mapping[str, Mapping[str, np.ndarray]], with_: Mapping
                   "stays within them and still tracks", cond, ev, "; ".join(parts))
 
 
+def judge_collision(without: Mapping[str, Mapping[str, np.ndarray]], with_: Mapping[str, Mapping[str, np.ndarray]]) -> dict:
+    """The spatial obstacle claim from the tables without and with the obstacle subtask (the same
+    samples; ``{controller: {metric: (N,) array}}``)."""
+    cond, ev, parts = {}, {}, []
+    for c in CONTROLLERS:
+        off, on = without[c], with_[c]
+        rms = np.asarray(on["rms_error_after_transient"], float)
+        cond[f"{c} collides without subtask"] = _ok(off, "min_body_clearance") & np.asarray(off["body_collided"], bool)
+        cond[f"{c} clear of the sphere with subtask"] = _ok(on, "min_body_clearance") & ~np.asarray(on["body_collided"], bool)
+        cond[f"{c} tracks with subtask (RMS error after the transient <= {SPATIAL_TRACKING:g} m)"] = (
+            _ok(on, "rms_error_after_transient") & (rms <= SPATIAL_TRACKING))
+        ev[c] = {"median_clearance_without": float(np.nanmedian(np.asarray(off["min_body_clearance"], float))),
+                 "min_clearance_with": float(np.nanmin(np.asarray(on["min_body_clearance"], float))),
+                 "median_rms_error_with": float(np.nanmedian(rms)),
+                 "failure_rate_with": float(np.mean(np.asarray(on["status"]) != 0))}
+        e = ev[c]
+        parts.append(f"{c}: median whole-body clearance D − r without the subtask {e['median_clearance_without']:.3g} m, "
+                     f"least with it {e['min_clearance_with']:.3g} m; median RMS error with it {e['median_rms_error_with']:.3g} m")
+    ev["n"] = int(np.asarray(without[CONTROLLERS[0]]["status"]).shape[0])
+    return _claim("spatial", "without the obstacle subtask the spatial arm runs into the sphere; with it the whole arm "
+                  "stays clear and the tip still tracks the helix", cond, ev, "; ".join(parts))
+
+
 def _run_tables(part: str, m: Mapping[str, Mapping]) -> dict[str, dict]:
     """The part's single runs (metrics ``m`` by output name) as the claims' tables of one sample
     each, keyed as the part's sweeps are (``SWEEPS[part]``); runs not in ``m`` are left out."""
     if part == "vertical":
         names = {f"{plane}{d}": Path(tpl).name.format(c="{c}", d=d) for plane, tpl in PLANES.items()
                  for d in ("", "_disturbed")}
-    elif part == "limits":
-        names = {k: Path(tpl).name for k, tpl in LIMIT_RUNS.items()}
+    elif part in ("limits", "spatial"):
+        names = {k: Path(tpl).name for k, tpl in (LIMIT_RUNS if part == "limits" else SPATIAL_RUNS).items()}
     else:
         names = {}
     return {k: nominal_table(m, {c: n.format(c=c) for c in CONTROLLERS}) for k, n in names.items()
@@ -129,6 +162,8 @@ def _claims(part: str, tables: Mapping[str, Mapping]) -> dict[str, dict]:
             if f"{plane}_disturbed" in tables}
     if part == "limits":
         return {"limits": judge_limits(tables["without"], tables["with"])}
+    if part == "spatial":
+        return {"spatial": judge_collision(tables["without"], tables["with"])}
     return {}
 
 
@@ -195,6 +230,14 @@ def _figures(out: Path, part: str, runs: Mapping[str, RunConfig], arrays: Mappin
                                [f"q{i + 1} [rad]" for i in idx], np.asarray(lim.q_min)[idx], np.asarray(lim.q_max)[idx],
                                "limited bending angles and their limits (dashed)")
         written.append("limits_angles.png")
+    elif part == "spatial":
+        names = list(runs)
+        o = runs[names[0]].scenario.obstacles
+        save_spatial_pose_grid(out / "spatial_poses.png", {n: arrays[n] for n in names},
+                               runs[names[0]].scenario.plant.structure.kinds,
+                               (np.asarray(o.centers), np.asarray(o.r), np.asarray(o.R)))
+        written.append("spatial_poses.png")
+        errors("spatial", names)
     return written
 
 
@@ -226,7 +269,7 @@ def _sweep_part(out: Path, part: str, cfgs: Mapping, progress: bool, programs) -
 
 def gallery(out: str | Path, parts: Sequence[str] = PARTS, samples: int = 64, quick: bool = False,
             progress: bool = True, programs: ProgramCache | None = None) -> dict:
-    """Run the chosen ``parts`` (``"fig1"``, ``"vertical"``, ``"limits"``) into ``out``: each
+    """Run the chosen ``parts`` (``PARTS``: ``"fig1"``, ``"vertical"``, ``"limits"``, ``"spatial"``) into ``out``: each
     run's folder (``runs/NAME``), the figures, ``samples`` plants of each ±20 % sweep
     (``sweeps/NAME``), ``gallery.json`` and ``gallery.md``.  Every config is validated before
     anything runs.  Resumable: a run finished earlier with the same config is read back, a
@@ -285,7 +328,7 @@ def gallery_markdown(result: Mapping) -> str:
     if result["quick"]:
         lines += ["**Quick mode** (horizons of at most 8 s, no disturbed runs: a smoke run, not the results).", ""]
     titles = {"fig1": "The Fig. 1 designs with arc mass", "vertical": "The vertical plane",
-              "limits": "Joint limits on the bending angles"}
+              "limits": "Joint limits on the bending angles", "spatial": "A spatial robot: a helix around a sphere"}
     for part, e in result["parts"].items():
         lines += [f"## {titles[part]}", ""]
         verdicts = [("one run each", e["claims"])]

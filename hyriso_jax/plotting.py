@@ -190,6 +190,18 @@ def draw_poses_3d(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | 
         ax.set_title(title, fontsize=9)
 
 
+def save_spatial_pose_grid(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], kinds, obstacles=None, ncols=2):
+    """Several spatial runs' poses side by side in 3D (:func:`draw_poses_3d`; each run holds
+    shapes, x and xd)."""
+    n = len(runs)
+    nrows = (n + ncols - 1) // ncols
+    fig = Figure(figsize=(4.6 * ncols, 4.6 * nrows))
+    for k, (name, run) in enumerate(runs.items()):
+        ax = fig.add_subplot(nrows, ncols, k + 1, projection="3d")
+        draw_poses_3d(ax, run["shapes"], kinds, run["x"], name, run["xd"], obstacles)
+    fig.savefig(path, dpi=100)
+
+
 def save_spatial_poses(path: Path, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray | None = None,
                        title="") -> Path:
     """Write :func:`draw_poses_3d` of one motion to ``path`` (PNG)."""

@@ -71,8 +71,34 @@ def test_judge_limits_rule():
     assert c["verdict"] == "partly"
 
 
+def test_judge_collision_rule():
+    """The spatial claim: collided without, clear with, tracking with; a failed run counts against."""
+    off = _table(status=[0, 0], body_collided=[True, False], min_body_clearance=[-0.1, 0.05],
+                 rms_error_after_transient=[0.05, 0.05])
+    on = _table(status=[0, 0], body_collided=[False, False], min_body_clearance=[0.1, 0.2],
+                rms_error_after_transient=[0.05, 0.3])
+    c = G.judge_collision(off, on)
+    assert c["conditions"]["adaptive collides without subtask"] == 0.5
+    assert c["conditions"]["robust clear of the sphere with subtask"] == 1.0
+    assert c["conditions"][f"adaptive tracks with subtask (RMS error after the transient <= {G.SPATIAL_TRACKING:g} m)"] == 0.5
+    assert c["verdict"] == "partly"
+    assert c["evidence"]["adaptive"]["min_clearance_with"] == pytest.approx(0.1)
+    one = dict(status=[0], rms_error_after_transient=[0.02])
+    assert G.judge_collision(_table(body_collided=[True], min_body_clearance=[-0.1], **one),
+                             _table(body_collided=[False], min_body_clearance=[0.1], **one))["verdict"] == "reproduced"
+    c = G.judge_collision(_table(body_collided=[True], min_body_clearance=[-0.1], **one),
+                          _table(status=[3], body_collided=[False], min_body_clearance=[0.1], rms_error_after_transient=[0.02]))
+    assert c["conditions"]["adaptive clear of the sphere with subtask"] == 0.0
+
+
+def test_cli_gallery_parts_are_the_library_s():
+    from hyriso_jax.cli import GALLERY_PARTS
+
+    assert GALLERY_PARTS == G.PARTS
+
+
 def test_gallery_refuses_bad_input_before_writing(tmp_path):
-    with pytest.raises(ValueError, match="gallery parts: unknown \\['planets'\\].*allowed: \\['fig1', 'vertical', 'limits'\\]"):
+    with pytest.raises(ValueError, match="gallery parts: unknown \\['planets'\\].*allowed: \\['fig1', 'vertical', 'limits', 'spatial'\\]"):
         G.gallery(tmp_path / "a", parts=("limits", "planets"))
     with pytest.raises(ValueError, match="gallery samples: expected a whole number >= 0"):
         G.gallery(tmp_path / "b", samples=-1)

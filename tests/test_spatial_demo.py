@@ -36,7 +36,6 @@ def test_collision_claim_with_and_without_the_subtask(law):
     rc = with_horizon(load_run(f"spatial/helix_{law}_subtask"), 3.5, 141)
     off = dataclasses.replace(rc, scenario=eqx.tree_at(lambda s: s.subtasks, rc.scenario, (rc.scenario.obstacles.switched_off(),)))
     with_, without = execute(rc).metrics, execute(off).metrics
-    r = float(rc.scenario.obstacles.r[0])
     for m in (with_, without):
         assert m["status_name"] == "success" and m["t_end"] == pytest.approx(3.5)
         assert m["min_body_distance"] <= m["min_obstacle_distance"] + 1e-12  # the points lie on the links
