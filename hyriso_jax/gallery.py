@@ -93,50 +93,60 @@ def _check_parts(parts: Sequence[str]) -> tuple[str, ...]:
     return parts
 
 
+def _judge_each_controller(key: str, statement: str, without, with_, judge_one) -> dict:
+    """A claim over the tables without and with a subtask (the same samples): ``judge_one(c, off,
+    on)`` gives controller c's conditions, evidence and text."""
+    cond, ev, parts = {}, {}, []
+    for c in CONTROLLERS:
+        conditions, ev[c], text = judge_one(c, without[c], with_[c])
+        cond.update(conditions)
+        parts.append(text)
+    ev["n"] = int(np.asarray(without[CONTROLLERS[0]]["status"]).shape[0])
+    return _claim(key, statement, cond, ev, "; ".join(parts))
+
+
 def judge_limits(without: Mapping[str, Mapping[str, np.ndarray]], with_: Mapping[str, Mapping[str, np.ndarray]]) -> dict:
     """The joint-limit claim from the tables without and with the subtask (the same samples;
     ``{controller: {metric: (N,) array}}``, :func:`hyriso_jax.study.nominal_table` for one run each)."""
-    cond, ev, parts = {}, {}, []
-    for c in CONTROLLERS:
-        off, on = without[c], with_[c]
+
+    def one(c, off, on):
         v_off = np.asarray(off["joint_limit_violation"], float)
         v_on = np.asarray(on["joint_limit_violation"], float)
         fin = np.asarray(on["final_error"], float)
-        cond[f"{c} exceeds the limits without subtask"] = _ok(off, "joint_limit_violation") & (v_off > 0)
-        cond[f"{c} within the limits with subtask"] = _ok(on, "joint_limit_violation") & (v_on == 0)
-        cond[f"{c} tracks with subtask (final error <= {FINAL_ERROR:g} m)"] = _ok(on, "final_error") & (fin <= FINAL_ERROR)
-        ev[c] = {"median_violation_without": float(np.nanmedian(v_off)), "max_violation_with": float(np.nanmax(v_on)),
-                 "median_final_error_with": float(np.nanmedian(fin)),
-                 "failure_rate_with": float(np.mean(np.asarray(on["status"]) != 0))}
-        e = ev[c]
-        parts.append(f"{c}: median excess without the subtask {e['median_violation_without']:.3g} rad, largest with it "
-                     f"{e['max_violation_with']:.3g} rad; median final error with it {e['median_final_error_with']:.3g} m")
-    ev["n"] = int(np.asarray(without[CONTROLLERS[0]]["status"]).shape[0])
-    return _claim("limits", "the unconstrained line run exceeds the bending limits; with the joint-limit subtask it "
-                  "stays within them and still tracks", cond, ev, "; ".join(parts))
+        cond = {f"{c} exceeds the limits without subtask": _ok(off, "joint_limit_violation") & (v_off > 0),
+                f"{c} within the limits with subtask": _ok(on, "joint_limit_violation") & (v_on == 0),
+                f"{c} tracks with subtask (final error <= {FINAL_ERROR:g} m)": _ok(on, "final_error") & (fin <= FINAL_ERROR)}
+        e = {"median_violation_without": float(np.nanmedian(v_off)), "max_violation_with": float(np.nanmax(v_on)),
+             "median_final_error_with": float(np.nanmedian(fin)),
+             "failure_rate_with": float(np.mean(np.asarray(on["status"]) != 0))}
+        return cond, e, (f"{c}: median excess without the subtask {e['median_violation_without']:.3g} rad, largest with "
+                         f"it {e['max_violation_with']:.3g} rad; median final error with it {e['median_final_error_with']:.3g} m")
+
+    return _judge_each_controller("limits", "the unconstrained line run exceeds the bending limits; with the joint-limit "
+                                  "subtask it stays within them and still tracks", without, with_, one)
 
 
 def judge_collision(without: Mapping[str, Mapping[str, np.ndarray]], with_: Mapping[str, Mapping[str, np.ndarray]]) -> dict:
     """The spatial obstacle claim from the tables without and with the obstacle subtask (the same
     samples; ``{controller: {metric: (N,) array}}``)."""
-    cond, ev, parts = {}, {}, []
-    for c in CONTROLLERS:
-        off, on = without[c], with_[c]
+
+    def one(c, off, on):
         rms = np.asarray(on["rms_error_after_transient"], float)
-        cond[f"{c} collides without subtask"] = _ok(off, "min_body_clearance") & np.asarray(off["body_collided"], bool)
-        cond[f"{c} clear of the sphere with subtask"] = _ok(on, "min_body_clearance") & ~np.asarray(on["body_collided"], bool)
-        cond[f"{c} tracks with subtask (RMS error after the transient <= {SPATIAL_TRACKING:g} m)"] = (
-            _ok(on, "rms_error_after_transient") & (rms <= SPATIAL_TRACKING))
-        ev[c] = {"median_clearance_without": float(np.nanmedian(np.asarray(off["min_body_clearance"], float))),
-                 "min_clearance_with": float(np.nanmin(np.asarray(on["min_body_clearance"], float))),
-                 "median_rms_error_with": float(np.nanmedian(rms)),
-                 "failure_rate_with": float(np.mean(np.asarray(on["status"]) != 0))}
-        e = ev[c]
-        parts.append(f"{c}: median whole-body clearance D − r without the subtask {e['median_clearance_without']:.3g} m, "
-                     f"least with it {e['min_clearance_with']:.3g} m; median RMS error with it {e['median_rms_error_with']:.3g} m")
-    ev["n"] = int(np.asarray(without[CONTROLLERS[0]]["status"]).shape[0])
-    return _claim("spatial", "without the obstacle subtask the spatial arm runs into the sphere; with it the whole arm "
-                  "stays clear and the tip still tracks the helix", cond, ev, "; ".join(parts))
+        cond = {f"{c} collides without subtask": _ok(off, "min_body_clearance") & np.asarray(off["body_collided"], bool),
+                f"{c} clear of the sphere with subtask": (_ok(on, "min_body_clearance")
+                                                          & ~np.asarray(on["body_collided"], bool)),
+                f"{c} tracks with subtask (RMS error after the transient <= {SPATIAL_TRACKING:g} m)": (
+                    _ok(on, "rms_error_after_transient") & (rms <= SPATIAL_TRACKING))}
+        e = {"median_clearance_without": float(np.nanmedian(np.asarray(off["min_body_clearance"], float))),
+             "min_clearance_with": float(np.nanmin(np.asarray(on["min_body_clearance"], float))),
+             "median_rms_error_with": float(np.nanmedian(rms)),
+             "failure_rate_with": float(np.mean(np.asarray(on["status"]) != 0))}
+        return cond, e, (f"{c}: median whole-body clearance D − r without the subtask {e['median_clearance_without']:.3g} "
+                         f"m, least with it {e['min_clearance_with']:.3g} m; median RMS error with it "
+                         f"{e['median_rms_error_with']:.3g} m")
+
+    return _judge_each_controller("spatial", "without the obstacle subtask the spatial arm runs into the sphere; with it "
+                                  "the whole arm stays clear and the tip still tracks the helix", without, with_, one)
 
 
 def _run_tables(part: str, m: Mapping[str, Mapping]) -> dict[str, dict]:

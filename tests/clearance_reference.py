@@ -82,3 +82,17 @@ def np_points(robot, q, links, sigmas):
     """``(k, 2)``: the points at arc fractions ``sigmas`` of ``links`` (e.g. the avoidance points)."""
     lk = np_links(robot.structure, np.asarray(robot.lengths), q)
     return np.stack([np_arc_point(*lk[i], s) for i, s in zip(links, sigmas)])
+
+
+def trial_configurations(rng, n_vars: int, bend, trials: int, big_bend: float):
+    """Random q (uniform in ±1.2) for distance tests, by fours: the bending variables ``bend``
+    exactly zero, nearly zero (1e-9, −3e-6, 2e-4), bent up to ±``big_bend``, and as drawn."""
+    for trial in range(trials):
+        q = rng.uniform(-1.2, 1.2, n_vars)
+        if trial % 4 == 0:
+            q[bend] = 0.0
+        elif trial % 4 == 1:
+            q[bend] = rng.choice([1e-9, -3e-6, 2e-4], len(bend))
+        elif trial % 4 == 2:
+            q[bend] = rng.uniform(-big_bend, big_bend, len(bend))
+        yield trial, q

@@ -19,7 +19,7 @@ import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from clearance_reference import N_SAMPLES, np_arc_point, np_distances, np_links, np_points  # noqa: E402
+from clearance_reference import N_SAMPLES, np_arc_point, np_distances, np_links, np_points, trial_configurations  # noqa: E402
 
 import hyriso_jax as hj  # noqa: E402
 from hyriso_jax.config import load_run  # noqa: E402
@@ -46,14 +46,7 @@ def test_link_distances_match_dense_sampling(name):
     bend = [v for v in s.bend_var if v >= 0]
     rng = np.random.default_rng(1)
     worst = 0.0
-    for trial in range(12):
-        q = rng.uniform(-1.2, 1.2, s.n_vars)
-        if trial % 4 == 0:
-            q[bend] = 0.0
-        elif trial % 4 == 1:
-            q[bend] = rng.choice([1e-9, -3e-6, 2e-4], len(bend))
-        elif trial % 4 == 2:
-            q[bend] = rng.uniform(-8.0, 8.0, len(bend))
+    for trial, q in trial_configurations(rng, s.n_vars, bend, 12, 8.0):
         pts = rng.uniform(-3.5, 3.5, (3, 2))
         d = np.asarray(_dist(robot, jnp.asarray(q), jnp.asarray(pts)))
         sampled = np_distances(robot, q, pts, refine=False)

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import spatial_reference as ref
+from clearance_reference import trial_configurations
 from test_spatial import _LINKS, _MEE, ROBOT
 
 import hyriso_jax as hj
@@ -28,14 +29,7 @@ def test_distances_match_dense_sampling():
     rng = np.random.default_rng(3)
     bend = [k for pair in ROBOT.structure.bend_var for k in pair if k >= 0]
     worst = 0.0
-    for trial in range(8):
-        q = rng.uniform(-1.2, 1.2, ROBOT.n_vars)
-        if trial % 4 == 0:
-            q[bend] = 0.0
-        elif trial % 4 == 1:
-            q[bend] = rng.choice([1e-9, -3e-6, 2e-4], len(bend))
-        elif trial % 4 == 2:
-            q[bend] = rng.uniform(-4.0, 4.0, len(bend))
+    for trial, q in trial_configurations(rng, ROBOT.n_vars, bend, 8, 4.0):
         pts = rng.uniform(-2.0, 2.0, (4, 3))
         d = np.asarray(_dist(ROBOT, jnp.asarray(q), jnp.asarray(pts)))
         samples = ref.link_samples(_CHAIN, q, N_SAMPLES)
