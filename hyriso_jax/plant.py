@@ -118,24 +118,24 @@ class SpatialLoopModel(AbstractLoopModel):
     task_dim = 3
 
     def kinematics(self, robot, q, qd):
-        qa = _array(q, q[0])
-        return qa, _array(qd, q[0]), _sdyn.second_order(robot, qa)  # one pass serves M, the bias and Y₂
+        return _array(q, q[0]), _array(qd, q[0])
 
     def tip(self, robot, ck):
-        q, qd, _ = ck
+        q, qd = ck
         x = _skin.tip_position(robot, q)
         J, Jdot = jax.jvp(lambda q_: _skin.tip_jacobian(robot, q_), (q,), (qd,))
         return _u.unstack(x), _rows(J), _rows(Jdot)
 
     def mass_and_bias(self, robot, ck, q, qd):
-        qa, qda, so = ck
+        qa, qda = ck
+        so = _sdyn.second_order(robot, qa)  # one pass serves M and the bias
         M = _sdyn.mass_matrix(robot, qa, so)
         bias = _sdyn.inverse_dynamics(robot, qa, qda, qda, jnp.zeros_like(qa), so)
         return _rows(M), _u.unstack(bias)
 
     def parameter_forces(self, robot, ck, q, v, a):
-        qa, qda, so = ck
-        return _rows(_sdyn.parameter_forces(robot, qa, qda, _array(v, qa), _array(a, qa), so))
+        qa, qda = ck
+        return _rows(_sdyn.parameter_forces(robot, qa, qda, _array(v, qa), _array(a, qa)))
 
     def tip_jacobian(self, robot, q):
         return _skin.tip_jacobian(robot, q)
