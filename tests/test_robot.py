@@ -285,12 +285,13 @@ MODEL_IMPORTS = {
     "builtin_robots": set(),
     "robot": {"builtin_robots"},
     "arc": {"_unrolled"},
-    "kinematics": {"_unrolled", "arc", "robot"},
+    "kinematics": {"_arc_distance", "_unrolled", "arc", "robot"},
     "dynamics": {"_unrolled", "robot", "kinematics"},
     "parameters": {"_unrolled", "robot", "kinematics", "dynamics"},
     "solvers": {"_unrolled"},
+    "_arc_distance": set(),
     "spatial_robot": {"builtin_robots", "robot"},
-    "spatial_kinematics": {"spatial_robot"},
+    "spatial_kinematics": {"_arc_distance", "spatial_robot"},
     "spatial_dynamics": {"dynamics", "spatial_kinematics", "spatial_robot"},
 }
 
