@@ -118,16 +118,9 @@ def _pair_sum(x, axis=0):
 
 
 def _stacked(*xs):
-    """All of ``xs`` materialised by one reduction kernel per shape (one kernel for scalars)."""
-    groups: dict[tuple, list[int]] = {}
-    for k, x in enumerate(xs):
-        groups.setdefault(jnp.shape(x), []).append(k)
-    out = [None] * len(xs)
-    for ks in groups.values():
-        flat = _pair_sum(jnp.stack([xs[k] for k in ks]))
-        for j, k in enumerate(ks):
-            out[k] = flat[j]
-    return tuple(out)
+    """All of ``xs`` (equal shapes) materialised by one reduction kernel."""
+    flat = _pair_sum(jnp.stack(xs))
+    return tuple(flat[k] for k in range(len(xs)))
 
 
 @jax.custom_batching.custom_vmap

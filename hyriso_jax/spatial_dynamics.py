@@ -90,7 +90,7 @@ class SecondOrder(NamedTuple):
 def second_order(robot: SpatialRobot, q: Float[Array, " n"]) -> SecondOrder:
     """The :class:`SecondOrder` kinematics at q, from one nested forward-mode pass over the body
     positions and frames.  The dynamics functions take it as ``kinematics`` to share one pass
-    (the closed loop computes it once per evaluation of the vector field)."""
+    (the closed loop's M and bias share one per evaluation of the vector field)."""
     f = _positions(robot)
     first = lambda q_: (jax.jacfwd(f)(q_),) * 2  # noqa: E731  (value as aux)
     (H, ddR), (J, dR) = jax.jacfwd(first, has_aux=True)(q)
