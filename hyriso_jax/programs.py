@@ -231,7 +231,9 @@ class ProgramCache:
             path.chmod(0o644)  # a cache others may read (the temporary file was private)
         except OSError as exc:
             _warn(f"cannot write {path} ({type(exc).__name__}: {exc}); the program is not kept")
-        return _runner(exported)
+        # run what the next process will read: the serialized form (its outputs' weak types, say,
+        # and so the keys of programs fed with them, are those of a warm start)
+        return _runner(export.deserialize(bytearray(data)))
 
 
 def _warn(message: str) -> None:

@@ -288,3 +288,22 @@ def test_the_error_mode_is_probed_and_keyed(tmp_path):
     assert nan["warnings"] == [] and len(files(tmp_path / "nan")) == 1
     assert not (tmp_path / "raise").exists() or files(tmp_path / "raise") == []
     assert any("cannot export" in w and "EQX_ON_ERROR=nan" in w for w in raise_["warnings"]), raise_["warnings"]
+
+
+@eqx.filter_jit
+def with_weak_output(x):
+    return x * 2, jnp.asarray(3.0) * x.sum().astype(jnp.int32)  # the second output weakly typed
+
+
+def test_a_fresh_program_returns_what_a_warm_start_returns(tmp_path):
+    """The process that exports a program runs it as the next process reads it back: the same
+    output types, weak types included, so the keys of programs fed with its outputs (as
+    ``execute``'s whole-body clearance is fed with the solve's) are the same in both."""
+    x = jnp.asarray([1.0, 2.0])
+    fresh = ProgramCache(tmp_path)(with_weak_output, x)
+    jax.clear_caches()
+    warm = ProgramCache(tmp_path)(with_weak_output, x)
+    assert [str(jax.typeof(a)) for a in fresh] == [str(jax.typeof(a)) for a in warm]
+    assert program_key(affine, (Affine(fresh[0], "p"), fresh[1], 2)) == program_key(affine, (Affine(warm[0], "p"), warm[1], 2))
+    for a, b in zip(fresh, warm):
+        np.testing.assert_array_equal(a, b)
