@@ -77,14 +77,15 @@ def execute(rc: RunConfig, programs: ProgramCache | None = None) -> RunResult:
     and the metrics in one jit-compiled call, the whole-body clearance in a second one (see
     :func:`~hyriso_jax.metrics.body_metrics`).
 
-    With ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache`) the solve's traced program is
+    With ``programs`` (a :class:`~hyriso_jax.programs.ProgramCache`) both traced programs are
     kept on disk, so that a new process running the same structure skips tracing (the same
     program: the same numbers)."""
     t0 = time.perf_counter()
     args = (rc.scenario, rc.solver)
     fields, m = _simulate_with_metrics(*args) if programs is None else programs(_simulate_with_metrics, *args)
     traj = Trajectory(*fields)
-    m = {**m, **_body_metrics(traj, rc.scenario)}
+    body = _body_metrics(traj, rc.scenario) if programs is None else programs(_body_metrics, traj, rc.scenario)
+    m = {**m, **body}
     traj, m = jax.block_until_ready((traj, m))
     wall = time.perf_counter() - t0
     metrics = {k: np.asarray(v) for k, v in m.items()}
