@@ -101,8 +101,9 @@ def _max_rel(a, b):
 @pytest.mark.slow
 def test_reproduce_quick_compiles_each_run_once_equal_to_the_per_run_solves(runs, tmp_path, monkeypatch):
     """``reproduce --quick`` compiles at most one closed-loop program per run (counted with JAX's
-    compile events; fewer if this process compiled some already), and its results are the per-run
-    solves of the configs to the last bit (it does not use ``share_programs``, which agrees only to
+    compile events; fewer if this process compiled some already), and its results, with two runs
+    compiling and running side by side in threads, are the per-run solves of the configs (one
+    after the other) to the last bit (it does not use ``share_programs``, which agrees only to
     rounding)."""
     monkeypatch.setenv("HYRISO_CACHE_DIR", "off")
     compiled = []
@@ -113,7 +114,7 @@ def test_reproduce_quick_compiles_each_run_once_equal_to_the_per_run_solves(runs
 
     jax.monitoring.register_event_duration_secs_listener(on_duration)
     try:
-        res = reproduce(tmp_path, quick=True, config_dir=CONFIGS, progress=False)
+        res = reproduce(tmp_path, quick=True, config_dir=CONFIGS, progress=False, workers=2)
     finally:
         jax.monitoring.unregister_event_duration_listener(on_duration)
     assert 1 <= len(compiled) <= len(RUN_NAMES), compiled
@@ -127,6 +128,14 @@ def test_reproduce_quick_compiles_each_run_once_equal_to_the_per_run_solves(runs
         for k in ("rms_error", "rms_error_after_transient", "final_error", "effort", "n_steps"):
             assert abs(written[name][k] - own.metrics[k]) <= tol * abs(own.metrics[k]), (name, k)
     _check_written(tmp_path, res)
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2"])
+def test_reproduce_refuses_a_bad_number_of_workers_before_writing_anything(workers, tmp_path):
+    with pytest.raises(ValueError, match=r"workers: expected a whole number >= 1 or None") as exc:
+        reproduce(tmp_path / "out", quick=True, config_dir=CONFIGS, progress=False, workers=workers)
+    assert repr(workers) in str(exc.value)
+    assert not (tmp_path / "out").exists()
 
 
 def _check_written(out, res):
