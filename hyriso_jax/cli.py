@@ -34,8 +34,10 @@ def _setup_jax(cache: bool = True, cpu_devices: bool = False) -> None:
     - with ``cpu_devices`` (the sweeps): one JAX CPU device per core (:func:`_cpu_devices_per_core`);
     - float64 (``jax_enable_x64``);
     - XLA:CPU loop kernels (:func:`hyriso_jax.xla_flags.enable_cpu_loop_kernels`);
-    - JAX's persistent compilation cache in ``_cache_dir()`` (the commands keep their traced
-      programs in its ``programs/`` folder, :func:`_program_cache`).
+    - JAX's persistent compilation cache in ``_cache_dir()``, for every program however quick
+      to compile (a warm start reads the small ones too: the whole-body clearance, the robot
+      shapes of the figures); the commands keep their traced programs in its ``programs/``
+      folder (:func:`_program_cache`).
     """
     where = _cache_dir() if cache else None
     if where is not None and "EQX_ON_ERROR" not in os.environ and "equinox" not in sys.modules:
@@ -50,7 +52,7 @@ def _setup_jax(cache: bool = True, cpu_devices: bool = False) -> None:
     enable_cpu_loop_kernels()
     if where is not None:
         jax.config.update("jax_compilation_cache_dir", str(where))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 

@@ -16,6 +16,15 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as _CirclePatch
 
 
+def _margins(fig: Figure, left=0.75, right=0.15, bottom=0.5, top=0.3, wspace=0.3, hspace=0.3) -> None:
+    """Fixed margins in inches (room for tick labels, axis labels and a title) for the figures
+    of every run and of ``reproduce``: ``tight_layout`` would draw each figure once more to
+    measure its text."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        wspace=wspace, hspace=hspace)
+
+
 def draw_poses(ax, shapes: np.ndarray, kinds: Sequence[str], x: np.ndarray, xd: np.ndarray, obstacles=None, title=""):
     """Draw a run in the task plane.
 
@@ -70,12 +79,12 @@ def save_run_figures(out: Path, run: Mapping[str, np.ndarray], kinds, obstacles=
     else:
         fig = Figure(figsize=(5, 5))
         draw_poses(fig.add_subplot(), run["shapes"], kinds, run["x"], run["xd"], obstacles, name)
-        fig.tight_layout()
+        _margins(fig)
     p1 = out / "pose.png"
     fig.savefig(p1, dpi=110)
     fig = Figure(figsize=(6, 3))
     draw_error_norms(fig.add_subplot(), run["t"], {name: np.linalg.norm(run["e"], axis=1)})
-    fig.tight_layout()
+    _margins(fig)
     p2 = out / "error.png"
     fig.savefig(p2, dpi=110)
     return [p1, p2]
@@ -88,7 +97,7 @@ def save_pose_grid(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], kin
     fig = Figure(figsize=(4.2 * ncols, 4.2 * nrows))
     for k, (name, run) in enumerate(runs.items()):
         draw_poses(fig.add_subplot(nrows, ncols, k + 1), run["shapes"], kinds, run["x"], run["xd"], obstacles, name)
-    fig.tight_layout()
+    _margins(fig)
     fig.savefig(path, dpi=110)
     return path
 
@@ -98,7 +107,7 @@ def save_error_figure(path: Path, runs: Mapping[str, Mapping[str, np.ndarray]], 
     fig = Figure(figsize=(7, 3.4))
     draw_error_norms(fig.add_subplot(), next(iter(runs.values()))["t"],
                      {k: np.linalg.norm(v["e"], axis=1) for k, v in runs.items()}, title)
-    fig.tight_layout()
+    _margins(fig)
     fig.savefig(path, dpi=110)
     return path
 
