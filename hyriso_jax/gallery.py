@@ -43,7 +43,7 @@ from .programs import ProgramCache
 from .runner import (
     RunConfig,
     atomic_write_text,
-    execute,
+    execute_each,
     run_fingerprint,
     save_run,
     to_jsonable,
@@ -188,13 +188,12 @@ def load_gallery_runs(parts: Sequence[str] = PARTS, quick: bool = False) -> dict
     return out
 
 
-def _run(where: Path, rc: RunConfig, programs) -> tuple[dict, dict]:
-    """One run's metrics and arrays: read back from ``where`` if a finished run of the same
-    config is there (its ``fingerprint.txt``, written last, equals :func:`run_fingerprint`),
-    else executed and written there."""
-    fp = run_fingerprint(rc)
+def _read_back(where: Path, rc: RunConfig) -> tuple[dict, dict] | None:
+    """A finished run's metrics and arrays, read back from ``where`` if a run of the same config
+    finished there (its ``fingerprint.txt``, written last, equals :func:`run_fingerprint`), else
+    None (and any unfinished fingerprint removed)."""
     mark = where / "fingerprint.txt"
-    if mark.is_file() and mark.read_text() == fp:
+    if mark.is_file() and mark.read_text() == run_fingerprint(rc):
         metrics = {k: float(v) if v in ("nan", "inf", "-inf") else v  # (to_jsonable's strings for them)
                    for k, v in json.loads((where / "summary.json").read_text())["metrics"].items()}
         with np.load(where / "trajectory.npz") as z:
@@ -202,9 +201,13 @@ def _run(where: Path, rc: RunConfig, programs) -> tuple[dict, dict]:
         valid = np.isfinite(arrays["q"]).all(1) & np.isfinite(arrays["qd"]).all(1)
         return metrics, with_poses(arrays, rc.scenario, valid)
     mark.unlink(missing_ok=True)  # what is there now is not a finished run of this config
-    res = execute(rc, programs=programs)
+    return None
+
+
+def _write(where: Path, rc: RunConfig, res) -> tuple[dict, dict]:
+    """Write an executed run into ``where``, its fingerprint last; its metrics and arrays."""
     save_run(where, res, rc.scenario)
-    atomic_write_text(mark, fp)
+    atomic_write_text(where / "fingerprint.txt", run_fingerprint(rc))
     return res.metrics, trajectory_arrays(res, rc.scenario)
 
 
@@ -303,12 +306,28 @@ def gallery(out: str | Path, parts: Sequence[str] = PARTS, samples: int = 64, qu
         bar = tqdm(total=sum(len(r) for r in all_runs.values()), desc="gallery runs", unit="run")
     result: dict = {"quick": quick, "samples": samples, "parts": {}}
     for part, runs in all_runs.items():
-        metrics, arrays = {}, {}
-        for name, rc in runs.items():
-            metrics[name], arrays[name] = _run(out / "runs" / name, rc, programs)
+        metrics, arrays, todo = {}, {}, {}
+
+        def done(name):
             if bar is not None:
                 bar.set_postfix_str(f"{name}: {metrics[name]['status_name']}")
                 bar.update()
+
+        for name, rc in runs.items():
+            back = _read_back(out / "runs" / name, rc)
+            if back is None:
+                todo[name] = rc
+            else:
+                metrics[name], arrays[name] = back
+                done(name)
+        each = execute_each(todo, programs)  # side by side, written here as they finish
+        try:
+            for name, res in each:
+                metrics[name], arrays[name] = _write(out / "runs" / name, runs[name], res)
+                done(name)
+        finally:
+            each.close()
+        metrics, arrays = {n: metrics[n] for n in runs}, {n: arrays[n] for n in runs}
         entry = {"metrics": metrics, "figures": _figures(out, part, runs, arrays),
                  "claims": _claims(part, _run_tables(part, metrics))}
         if samples:

@@ -23,10 +23,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +33,7 @@ from .builtin_robots import configs_dir
 from .config import ConfigError, load_run
 from .plotting import save_error_figure, save_pose_grid
 from .programs import ProgramCache
-from .runner import RunConfig, atomic_write_text, execute, save_run, to_jsonable, trajectory_arrays, with_horizon
+from .runner import RunConfig, atomic_write_text, execute_each, save_run, to_jsonable, trajectory_arrays, with_horizon
 
 RUN_NAMES = (
     "circle_adaptive",
@@ -176,14 +174,6 @@ def results_markdown(metrics: Mapping[str, Mapping], claims: list[Claim], quick:
     return "\n".join(lines)
 
 
-def _workers(workers: int | None, n: int) -> int:
-    if workers is None:
-        return max(1, min(n, os.cpu_count() or 1))
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers: expected a whole number >= 1 or None (one per CPU core), got {workers!r}")
-    return workers
-
-
 def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, progress: bool = True,
               programs: ProgramCache | None = None, workers: int | None = None) -> dict:
     """Run the eight paper runs, write their outputs, the paper-style figures, ``results.json``
@@ -191,13 +181,12 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
 
     Every run runs on its own program, so the results equal ``execute`` of each config to the
     last bit (:func:`~hyriso_jax.batch.share_programs` would run them on four programs, but
-    agrees only to rounding: see there).  ``workers`` runs execute side by side in threads
-    (None: one per CPU core, at most the eight): JAX releases Python's lock while XLA compiles
-    or runs, so a cold start compiles on every core.  The outputs are written from the calling
-    thread as the runs finish; the numbers do not depend on ``workers``.
+    agrees only to rounding: see there).  ``workers`` runs execute side by side
+    (:func:`~hyriso_jax.runner.execute_each`; None: one per CPU core); the outputs are written
+    from the calling thread as they finish, and the numbers do not depend on ``workers``.
     ``programs``: a :class:`~hyriso_jax.programs.ProgramCache` for the traced programs."""
     runs = load_paper_runs(config_dir, quick)  # raises before any output is written
-    workers = _workers(workers, len(runs))
+    each = execute_each(runs, programs, workers)  # (so does a bad workers); the outputs are written here
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -207,20 +196,17 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(runs), desc="paper runs", unit="run")
-    pool = ThreadPoolExecutor(max_workers=workers)
     try:
-        pending = {pool.submit(execute, rc, programs): name for name, rc in runs.items()}
-        for done in as_completed(pending):
-            name = pending[done]
-            rc, res = runs[name], done.result()
+        for name, res in each:
+            rc = runs[name]
             save_run(out / name, res, rc.scenario)
             metrics[name] = res.metrics
             arrays[name] = trajectory_arrays(res, rc.scenario)
             if bar is not None:
                 bar.set_postfix_str(f"{name}: {res.metrics['status_name']}, {res.wall_s:.1f}s")
                 bar.update()
-    finally:  # on an error or an interrupt the runs not started are dropped
-        pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        each.close()
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0

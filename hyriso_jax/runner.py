@@ -7,7 +7,10 @@ import dataclasses
 import hashlib
 import io
 import json
+import os
 import time
+from collections.abc import Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -95,6 +98,35 @@ def execute(rc: RunConfig, programs: ProgramCache | None = None) -> RunResult:
     metrics["solver"] = solver_name(resolve_solver(rc.solver, rc.scenario.controller, rc.scenario.q0.dtype))
     return RunResult(rc.name, traj, metrics, wall, rc.solver)
 
+
+
+def execute_each(runs: Mapping[str, RunConfig], programs: ProgramCache | None = None,
+                 workers: int | None = None) -> Iterator[tuple[str, RunResult]]:
+    """:func:`execute` of every run, ``workers`` of them side by side in threads (None: one per
+    CPU core, at most one per run), yielding ``(name, result)`` as each finishes.
+
+    JAX releases Python's lock while XLA compiles or runs, so a cold start compiles on every
+    core (tracing, which holds the lock, goes one run at a time).  Each run runs on its own
+    program, as one call of :func:`execute` would: the numbers do not depend on ``workers``.
+    Raises ``ValueError`` for a ``workers`` that is not a whole number >= 1 before any run
+    starts; on an error or an interrupt, the runs not yet started are dropped."""
+    if workers is None:
+        workers = max(1, min(len(runs), os.cpu_count() or 1))
+    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: expected a whole number >= 1 or None (one per CPU core), got {workers!r}")
+    return _execute_each(dict(runs), programs, workers)
+
+
+def _execute_each(runs: dict[str, RunConfig], programs, workers: int) -> Iterator[tuple[str, RunResult]]:
+    if not runs:
+        return
+    pool = ThreadPoolExecutor(max_workers=workers)
+    try:
+        pending = {pool.submit(execute, rc, programs): name for name, rc in runs.items()}
+        for done in as_completed(pending):
+            yield pending[done], done.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 def solver_name(solver) -> str:
     """A solver's name for reports: its class name in lower case (``tsit5``, ``esdirk5``), with

@@ -136,10 +136,12 @@ def test_joint_limit_scenario_through_the_cli(tmp_path, monkeypatch):
     assert "**reproduced**" in (out / "gallery.md").read_text()
 
     # resumed: every run is read back (nothing executes) and gallery.json is the same but the wall time
-    def refuse(*a, **k):
-        raise AssertionError("a finished run was executed again")
+    def refuse(runs, *a, **k):
+        if runs:
+            raise AssertionError("a finished run was executed again")
+        return (r for r in ())
 
-    monkeypatch.setattr(G, "execute", refuse)
+    monkeypatch.setattr(G, "execute_each", refuse)
     G.gallery(out, parts=("limits",), samples=0, progress=False)
     again = json.loads((out / "gallery.json").read_text())
     assert {**again, "wall_s": 0} == {**res, "wall_s": 0}
