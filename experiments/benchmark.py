@@ -821,7 +821,8 @@ def main(argv=None):
     p.add_argument("--scipy-repeat", type=int, default=3, help="LSODA solves per sample; the fastest counts")
     p.add_argument("--batch-repeat", type=int, default=2, help="timed calls per batch size; the fastest counts")
     p.add_argument("--tuning-batches", default="16,64", help="B of the tuning section")
-    p.add_argument("--tuning-configs", default=",".join(TUNING_CONFIGS), help="tuning section: configs/tuning/ names")
+    p.add_argument("--tuning-configs", default=",".join(TUNING_CONFIGS), help="tuning section: configs/tuning/ names "
+                   "(empty: only the `hyriso tune` rows of --tune-cli)")
     p.add_argument("--tuning-timeout", type=float, default=1800.0, help="tuning section: seconds per child before it is stopped")
     p.add_argument("--tune-cli", default="circle_adaptive", help="tuning section: `hyriso tune` end to end for these "
                    "configs/tuning/ names ('' for none)")
@@ -896,7 +897,7 @@ def main(argv=None):
             save()
 
         res["tuning"] = bench_tuning([2] if args.quick else parse(args.tuning_batches), 1.0 if args.quick else None,
-                                     args.tuning_configs.split(","), shapes=args.tuning_shapes.split(","),
+                                     [n for n in args.tuning_configs.split(",") if n], shapes=args.tuning_shapes.split(","),
                                      timeout=args.tuning_timeout, on_row=save_tuning)
         save()
         if args.tune_cli and not args.quick:
