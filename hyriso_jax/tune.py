@@ -18,7 +18,6 @@ import hashlib
 import io
 import json
 import math
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -279,10 +278,6 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
                             "use another --out folder or delete this one")
         state, meta = state_c, meta_c
     train_idx = np.arange(cfg.samples)
-    jobs = [(cfg, out)] + [(cfg.for_scenario(t), out / "scenarios" / t.name) for t in cfg.scenarios]
-    initial = None
-    if evaluate and stop_after is None:  # the initial gains' held-out evaluation, beside the training
-        initial = _Background(lambda: [_evaluate_gains(c, o, "initial", z0, False) for c, o in jobs])
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -349,20 +344,19 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     if write_gains is not None:
         atomic_write_text(out / "best_gains.toml", write_gains(cfg, best_sc, f"{cfg.name}_tuned", summary))
         atomic_write_text(out / "initial_gains.toml", write_gains(cfg, problem.nominal, f"{cfg.name}_initial", summary))
-    initial = [None] * len(jobs) if initial is None else initial.result()
     if evaluate:
-        summary["evaluation"] = _evaluate(cfg, out, z0, best_z, progress, initial[0])
+        summary["evaluation"] = _evaluate(cfg, out, z0, best_z, progress)
     if cfg.scenarios:  # each further scenario: its gain files and held-out evaluation in scenarios/<name>/
         summary["scenarios"] = {}
-        for i, t in enumerate(cfg.scenarios, start=1):
-            one, sub = jobs[i]
+        for t in cfg.scenarios:
+            sub, one = out / "scenarios" / t.name, cfg.for_scenario(t)
             sub.mkdir(parents=True, exist_ok=True)
             if write_gains is not None:
                 atomic_write_text(sub / "best_gains.toml", write_gains(one, apply_gains(t.problem.nominal, best_z, specs),
                                                                        f"{one.name}_tuned", summary))
             res = {"weight": t.weight, "samples": t.samples, "nominal_terms": _nominal_terms(t.problem, best_z)}
             if evaluate:
-                res["evaluation"] = _evaluate(one, sub, z0, best_z, progress, initial[i])
+                res["evaluation"] = _evaluate(one, sub, z0, best_z, progress)
             summary["scenarios"][t.name] = res
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
     _write_report(out, cfg, summary, meta["history"])
@@ -408,56 +402,24 @@ def held_out_sweep(cfg: TuneConfig, sc: Scenario, name: str) -> SweepConfig:
                        min(cfg.eval_samples, 64), cfg.eval_seed, cfg.source, {"tuning": cfg.name, "gains": name})
 
 
-def _evaluate_gains(cfg: TuneConfig, out: Path, label: str, z, progress: bool) -> dict[str, Any]:
-    """One gain set on the held-out samples (``eval_seed``): the objective's loss, mean terms and
-    per-sample totals, and the sweep into ``out/evaluation/label`` (its summary and results)."""
-    held = dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
-    loss, (mean, per_s) = batch_loss(z, held, np.arange(cfg.eval_samples))
-    scfg = held_out_sweep(cfg, apply_gains(cfg.problem.nominal, z, cfg.problem.specs), f"{cfg.name}_{label}")
-    summ = run_sweep(scfg, out / "evaluation" / label, progress=progress)
-    return {"loss": float(loss), "terms": {k: float(v) for k, v in mean.items()}, "per": np.asarray(per_s["total"]),
-            "controller": next(iter(summ["controllers"].values())), "results": load_results(out / "evaluation" / label)}
-
-
-class _Background:
-    """``fn()`` in a daemon thread (JAX releases Python's lock while XLA compiles or runs, so it
-    uses a core the training loop leaves idle; a daemon does not hold up an interrupted
-    process); ``result()`` waits for it and returns its value or raises its error."""
-
-    def __init__(self, fn):
-        self._out: dict[str, Any] = {}
-
-        def target():
-            try:
-                self._out["value"] = fn()
-            except BaseException as exc:  # re-raised in the caller's thread
-                self._out["error"] = exc
-
-        self._thread = threading.Thread(target=target, name="hyriso-tune-evaluation", daemon=True)
-        self._thread.start()
-
-    def result(self):
-        self._thread.join()
-        if "error" in self._out:
-            raise self._out["error"]
-        return self._out["value"]
-
-
-def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool, initial: dict | None = None) -> dict[str, Any]:
+def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[str, Any]:
     """Initial vs tuned gains on held-out samples (``eval_seed``): the objective's terms and the
-    sweep statistics of both, paired by sample.  ``initial``: the initial gains'
-    :func:`_evaluate_gains`, if it ran already (during the training)."""
+    sweep statistics of both, paired by sample."""
+    held = dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
     res: dict[str, Any] = {"eval_seed": cfg.eval_seed, "eval_samples": cfg.eval_samples}
-    ev = {"initial": initial if initial is not None else _evaluate_gains(cfg, out, "initial", z0, progress),
-          "tuned": _evaluate_gains(cfg, out, "tuned", best_z, progress)}
-    for label, e in ev.items():
-        res[f"{label}_loss"] = e["loss"]
-        res[f"{label}_terms"] = e["terms"]
-    res["fraction_tuned_better"] = float(np.mean(ev["tuned"]["per"] < ev["initial"]["per"]))
+    per = {}
+    for label, z in (("initial", z0), ("tuned", best_z)):
+        loss, (mean, per_s) = batch_loss(z, held, np.arange(cfg.eval_samples))
+        res[f"{label}_loss"] = float(loss)
+        res[f"{label}_terms"] = {k: float(v) for k, v in mean.items()}
+        per[label] = np.asarray(per_s["total"])
+    res["fraction_tuned_better"] = float(np.mean(per["tuned"] < per["initial"]))
     sweeps = {}
-    for label, e in ev.items():
-        ctrl = e["controller"]
-        sweeps[label] = e["results"]
+    for label, z in (("initial", z0), ("tuned", best_z)):
+        scfg = held_out_sweep(cfg, apply_gains(cfg.problem.nominal, z, cfg.problem.specs), f"{cfg.name}_{label}")
+        summ = run_sweep(scfg, out / "evaluation" / label, progress=progress)
+        ctrl = next(iter(summ["controllers"].values()))
+        sweeps[label] = load_results(out / "evaluation" / label)
         res[f"{label}_sweep"] = {"failure_rate": ctrl["failure_rate"], "collision_rate": ctrl["collision_rate"],
                                  "body_collision_rate": ctrl["body_collision_rate"],
                                  "rms_error": ctrl["metrics"].get("rms_error"),

@@ -183,21 +183,6 @@ def test_short_tuning_lowers_the_loss_and_writes_everything(full_run):
     assert json.loads((out / "summary.json").read_text())["best_step"] == s["best_step"]
 
 
-def test_the_initial_evaluation_beside_the_training_is_its_own_computation(cfg, full_run):
-    """The initial gains' held-out evaluation runs in a thread beside the training: its loss is
-    the batch loss of the initial gains on the held-out samples, computed here on its own, to the
-    last bit, and its sweep folder is complete."""
-    out, s = full_run
-    z0 = T.initial_z(cfg.problem.specs, cfg.problem.nominal)
-    held = dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
-    loss, (mean, _) = T.batch_loss(z0, held, np.arange(cfg.eval_samples))
-    ev = s["evaluation"]
-    assert ev["initial_loss"] == float(loss)
-    assert ev["initial_terms"] == {k: float(v) for k, v in mean.items()}
-    done = json.loads((out / "evaluation" / "initial" / "summary.json").read_text())
-    assert done["n_samples"] == cfg.eval_samples
-
-
 def test_resume_gives_the_same_history(cfg, full_run, tmp_path):
     ref_out, _ = full_run
     out = tmp_path / "resumed"
