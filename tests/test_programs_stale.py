@@ -133,8 +133,8 @@ RUN = textwrap.dedent("""
 
 @pytest.mark.slow
 def test_hyriso_run_starts_warm_without_tracing_and_a_changed_setting_traces_anew(tmp_path):
-    """``hyriso run`` in new processes on one cache folder: the first traces and keeps the program,
-    the second reads it (no trace) and writes the same numbers as a run without caches; the
+    """``hyriso run`` in new processes on one cache folder: the first traces and keeps its programs,
+    the second reads them (no trace) and writes the same numbers as a run without caches; the
     config with another rtol (a static setting) is traced anew."""
     (tmp_path / "run.py").write_text(RUN)
     config = CONFIGS / "circle_adaptive.toml"
@@ -153,11 +153,18 @@ def test_hyriso_run_starts_warm_without_tracing_and_a_changed_setting_traces_ane
     assert run(config, "cold", cache) == dict(code=0, traces=1)
     assert run(config, "warm", cache) == dict(code=0, traces=0)
     assert run(config, "traced", "off") == dict(code=0, traces=1)
-    assert len(files(cache / "programs")) == 1
+
+    def kept(kind):
+        return [f for f in files(cache / "programs") if f.startswith(f"{kind}-")]
+
+    # the solve and its metrics, and the whole-body clearance, one program each
+    assert len(kept("simulate_with_metrics")) == 1 and len(kept("body_metrics")) == 1
+    assert len(files(cache / "programs")) == 2
     for out in ("warm", "traced"):
         with np.load(tmp_path / "cold" / "trajectory.npz") as a, np.load(tmp_path / out / "trajectory.npz") as b:
             assert sorted(a) == sorted(b)
             for k in a:
                 np.testing.assert_array_equal(a[k], b[k], err_msg=f"{out}: {k}")
     assert run(other, "other", cache) == dict(code=0, traces=1)
-    assert len(files(cache / "programs")) == 2
+    # another solve program; the clearance's inputs have the same structure: its program is reused
+    assert len(kept("simulate_with_metrics")) == 2 and len(kept("body_metrics")) == 1
