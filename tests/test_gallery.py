@@ -198,7 +198,7 @@ def test_a_resumed_run_reads_nonfinite_metrics_back_as_numbers(tmp_path):
     (where / "summary.json").write_text(json.dumps({"name": rc.name, "metrics": {
         "status": 3, "status_name": "runaway", "final_error": "nan", "min_obstacle_distance": "inf"}}))
     (where / "fingerprint.txt").write_text(run_fingerprint(rc))
-    m, arrays = G._run(where, rc, None)
+    m, arrays = G._read_back(where, rc)
     assert np.isnan(m["final_error"]) and m["min_obstacle_distance"] == np.inf and m["status_name"] == "runaway"
     assert arrays["shapes"].shape[0] == 8 and np.all(np.isfinite(arrays["shapes"]))
 
