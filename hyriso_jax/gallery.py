@@ -206,9 +206,10 @@ def _read_back(where: Path, rc: RunConfig) -> tuple[dict, dict] | None:
 
 def _write(where: Path, rc: RunConfig, res) -> tuple[dict, dict]:
     """Write an executed run into ``where``, its fingerprint last; its metrics and arrays."""
-    save_run(where, res, rc.scenario)
+    arrays = trajectory_arrays(res, rc.scenario)
+    save_run(where, res, rc.scenario, arrays)
     atomic_write_text(where / "fingerprint.txt", run_fingerprint(rc))
-    return res.metrics, trajectory_arrays(res, rc.scenario)
+    return res.metrics, arrays
 
 
 def _figures(out: Path, part: str, runs: Mapping[str, RunConfig], arrays: Mapping[str, Mapping]) -> list[str]:

@@ -199,9 +199,9 @@ def reproduce(out: Path, quick: bool = False, config_dir: Path | None = None, pr
     try:
         for name, res in each:
             rc = runs[name]
-            save_run(out / name, res, rc.scenario)
-            metrics[name] = res.metrics
             arrays[name] = trajectory_arrays(res, rc.scenario)
+            save_run(out / name, res, rc.scenario, arrays[name])
+            metrics[name] = res.metrics
             if bar is not None:
                 bar.set_postfix_str(f"{name}: {res.metrics['status_name']}, {res.wall_s:.1f}s")
                 bar.update()

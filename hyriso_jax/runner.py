@@ -211,11 +211,13 @@ def run_fingerprint(rc: RunConfig) -> str:
     return h.hexdigest()
 
 
-def save_run(out: Path, result: RunResult, scenario: Scenario) -> dict[str, Path]:
-    """Write ``summary.json``, ``trajectory.npz`` and the figures of one run into ``out``."""
+def save_run(out: Path, result: RunResult, scenario: Scenario, arrays: dict[str, np.ndarray] | None = None) -> dict[str, Path]:
+    """Write ``summary.json``, ``trajectory.npz`` and the figures of one run into ``out``;
+    ``arrays`` is the run's :func:`trajectory_arrays` if the caller has them already."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    arrays = trajectory_arrays(result, scenario)
+    if arrays is None:
+        arrays = trajectory_arrays(result, scenario)
     summary = {"name": result.name, "metrics": to_jsonable(result.metrics)}
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     buf = io.BytesIO()
