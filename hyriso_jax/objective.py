@@ -22,7 +22,9 @@ exact gradient of the discrete solve *along its accepted step sequence*: diffrax
 stops gradients through the step-size selection (``lax.stop_gradient`` on the error ratio), so
 the steps are treated as fixed, in either mode.  The two modes therefore agree to rounding on
 the same solver.  The loss and its gradient over the whole batch are one jit-compiled call,
-vmapped over the samples and sharded over the local devices like ``batch_metrics``.
+sharded over the local devices like ``batch_metrics``; on a CPU the samples run one after the
+other (the forward-mode gradient always, the value by the sweeps' rule, :func:`value_layout`),
+elsewhere vmapped.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
-from .batch import check_seed, pad_indices, sharded_vmap
+from .batch import check_seed, pad_indices, resolve_layout, sharded_vmap
 from .gains import GainSpec, TuneError, apply_gains, check_specs, initial_z
 from .simulation import AbstractRunningCost, LoopTerms, Scenario, SolverConfig, resolve_solver, solution_status, solve
 from .solvers import Tsit5
@@ -193,8 +195,8 @@ def _mean_terms(per, weights):
     return {k: jnp.sum(weights * per[k]) / jnp.sum(weights) for k in ("total",) + LOSS_TERMS}
 
 
-def _batch_loss(z, problem: TuningProblem, indices, weights, n_devices: int):
-    per = sharded_vmap(_sample_terms, indices, (z, problem), n_devices)
+def _batch_loss(z, problem: TuningProblem, indices, weights, n_devices: int, sequential: bool = False):
+    per = sharded_vmap(_sample_terms, indices, (z, problem), n_devices, sequential=sequential)
     mean = _mean_terms(per, weights)
     return mean["total"], (mean, per)
 
@@ -225,8 +227,16 @@ def _batch_loss_and_grad_forward(z, problem: TuningProblem, indices, weights, n_
 
 
 @filter_jit
-def _loss_jit(z, problem, indices, weights, n_devices):
-    return _batch_loss(z, problem, indices, weights, n_devices)
+def _loss_jit(z, problem, indices, weights, n_devices, sequential):
+    return _batch_loss(z, problem, indices, weights, n_devices, sequential)
+
+
+def value_layout(problem: TuningProblem, batch: int) -> str:
+    """``"vmap"`` or ``"sequential"``: how :func:`batch_loss` lays out ``batch`` samples, the
+    sweeps' ``"auto"`` rule (:func:`hyriso_jax.batch.resolve_layout`) for the problem's controller
+    and solver: on a CPU one sample after the other below 128 samples or on an implicit solver,
+    as the forward-mode gradient does on a CPU."""
+    return resolve_layout("auto", {"controller": problem.nominal.controller}, problem.solver, batch)
 
 
 _reverse_value_and_grad = eqx.filter_value_and_grad(_batch_loss, has_aux=True)
@@ -248,10 +258,12 @@ def _prepare_indices(indices, n_devices):
 
 def batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None):
     """``(loss, (mean terms, per-sample terms))`` of the gains ``z`` over samples ``indices``
-    (one jit-compiled call; changing z, seeds, weights or plant values never retraces)."""
+    (one jit-compiled call; changing z, seeds, weights or plant values never retraces), in the
+    layout of :func:`value_layout`."""
     idx, wts, nd = _prepare_indices(indices, n_devices)
-    loss, (mean, per) = _loss_jit(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
     B = int(np.sum(np.asarray(wts)))
+    sequential = value_layout(problem, B) == "sequential"
+    loss, (mean, per) = _loss_jit(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd, sequential)
     return loss, (mean, jax.tree.map(lambda x: x[:B], per))
 
 

@@ -137,6 +137,20 @@ def test_loss_and_grad_and_batch_loss_agree(cfg, grad0):
     assert np.all(np.asarray(per["status"]) == 0)
 
 
+def test_batch_loss_lays_out_samples_as_the_sweeps_do(cfg):
+    """On a CPU, below 128 samples, the value runs one sample after the other (the sweeps'
+    "auto" rule), so a sample's terms do not depend on the batch around it, to the last bit."""
+    if jax.default_backend() != "cpu":
+        pytest.skip("the sequential layout is the CPU's")
+    assert O.value_layout(cfg.problem, 4) == "sequential"
+    assert O.value_layout(cfg.problem, 128) == "vmap"
+    z0 = T.initial_z(cfg.problem.specs, cfg.problem.nominal)
+    _, (_, wide) = T.batch_loss(z0, cfg.problem, np.arange(4), n_devices=1)
+    _, (_, alone) = T.batch_loss(z0, cfg.problem, np.array([3]), n_devices=1)
+    for k in ("total", "error", "effort"):
+        assert np.asarray(wide[k])[3] == np.asarray(alone[k])[0], k
+
+
 @pytest.mark.parametrize("low,high", [(0.0, math.inf), (0.5, math.inf), (1.0, 60.0)])
 def test_reparameterisation_inverts_and_respects_bounds(low, high):
     g = T.GainSpec("lam", "scalar", low, high)
