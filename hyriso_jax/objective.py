@@ -234,8 +234,8 @@ def _loss_jit(z, problem, indices, weights, n_devices, sequential):
 def value_layout(problem: TuningProblem, batch: int) -> str:
     """``"vmap"`` or ``"sequential"``: how :func:`batch_loss` lays out ``batch`` samples, the
     sweeps' ``"auto"`` rule (:func:`hyriso_jax.batch.resolve_layout`) for the problem's controller
-    and solver: on a CPU one sample after the other below 128 samples or on an implicit solver,
-    as the forward-mode gradient does on a CPU."""
+    and solver: on a CPU one sample after the other below 128 samples or on an implicit solver
+    (the forward-mode gradient runs one after the other on a CPU at any width)."""
     return resolve_layout("auto", {"controller": problem.nominal.controller}, problem.solver, batch)
 
 

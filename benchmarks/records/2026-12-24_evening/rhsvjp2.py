@@ -12,4 +12,5 @@ if variant == "dot":
     @U._barrier.defjvp
     def _jvp(primals, tangents):
         return U._barrier(*primals), _dot_stacked(*tangents)
-exec(open("/work/scratch/s22/rhsvjp.py").read())
+import os
+exec(open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "rhsvjp.py")).read())

@@ -15,7 +15,7 @@ for n in ("batch_loss", "run_sweep", "_nominal_terms", "_write_report", "loss_an
         if hasattr(m, n): wrap(m, n)
 from hyriso_jax import cli
 stamp("imports")
-OUT = os.environ.get("TOUT", "/work/scratch/s22/tout")
+OUT = os.environ.get("TOUT", "tune_out")
 sys.argv = ["hyriso", "tune", "configs/tuning/circle_adaptive.toml", "--out", OUT, "--no-progress"] + sys.argv[1:]
 import shutil; shutil.rmtree(OUT, ignore_errors=True)
 import os; os.environ["HYRISO_CACHE_DIR"] = "off"

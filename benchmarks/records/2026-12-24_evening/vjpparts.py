@@ -1,5 +1,6 @@
 import time, sys
-exec(open("/work/scratch/s22/rhs2.py").read().split("def loopv")[0].replace("N = 4000", "N = 4000"))
+import os
+exec(open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "rhs2.py")).read().split("def loopv")[0])
 def loopv(y, name):
     return jax.lax.fori_loop(0, N, lambda i, y: y + 1e-9 * jnp.sum(part(name, y)), y)
 def loopj(y, ty, name):
