@@ -89,8 +89,7 @@ def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_ba
 
     if n_devices == 1:
         return per_slice(indices, operands)
-    mesh = jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
-                         devices=jax.devices()[:n_devices])
+    mesh = _samples_mesh(n_devices)
     arrays, static = eqx.partition(operands, eqx.is_array)
 
     def per_device(idx, arrays_):
@@ -98,6 +97,22 @@ def sharded_vmap(fn, indices: Int[Array, " B"], operands, n_devices: int, sub_ba
 
     f = jax.shard_map(per_device, mesh=mesh, in_specs=(P("samples"), P()), out_specs=P("samples"), check_vma=False)
     return f(indices, arrays)
+
+
+def _samples_mesh(n_devices: int) -> jax.sharding.Mesh:
+    return jax.make_mesh((n_devices,), ("samples",), axis_types=(jax.sharding.AxisType.Auto,),
+                         devices=jax.devices()[:n_devices])
+
+
+def replicated(tree, n_devices: int):
+    """``tree`` with its arrays (NumPy or JAX) committed to the first ``n_devices`` local devices,
+    a copy on each: the layout in which :func:`sharded_vmap`'s callers return their
+    replicated results.  A call that takes its own earlier output (an optimiser's gains, say)
+    then sees its inputs in one layout, and its compiled program is reused rather than compiled
+    again for the new placement."""
+    sharding = (jax.sharding.SingleDeviceSharding(jax.devices()[0]) if n_devices == 1
+                else jax.sharding.NamedSharding(_samples_mesh(n_devices), P()))
+    return jax.tree.map(lambda x: jax.device_put(x, sharding) if isinstance(x, (np.ndarray, jax.Array)) else x, tree)
 
 
 def pad_indices(indices, n_devices: int) -> tuple[np.ndarray, int]:

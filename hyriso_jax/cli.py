@@ -31,7 +31,8 @@ def _setup_jax(cache: bool = True, cpu_devices: bool = False) -> None:
       here (the grid is built increasing), so equinox's documented ``nan`` mode loses nothing.
       Called in-process after equinox was imported (as the tests do), the mode stays and such
       programs run traced, with the program cache's warning.
-    - with ``cpu_devices`` (the sweeps): one JAX CPU device per core (:func:`_cpu_devices_per_core`);
+    - with ``cpu_devices`` (the sweeps and the tuner): one JAX CPU device per core
+      (:func:`_cpu_devices_per_core`);
     - float64 (``jax_enable_x64``);
     - XLA:CPU loop kernels (:func:`hyriso_jax.xla_flags.enable_cpu_loop_kernels`);
     - JAX's persistent compilation cache in ``_cache_dir()``, for every program however quick
@@ -76,10 +77,10 @@ def _worker_setup(cache_dir: str | None) -> None:
 
 def _cpu_devices_per_core() -> None:
     """Make each CPU core a JAX device (``jax_num_cpu_devices``), so that ``batch_metrics``
-    shards a sweep's chunks over all cores: one CPU device runs a vmapped solve on one core, so
-    with a single device the other cores would sit idle.  Per-sample results agree across device
-    counts: the adaptive loop's to rounding, the robust loop's (ESDIRK5) to about its tolerance
-    (``tests/test_batch.py``, ``tests/test_sweep.py``).  Skipped when the user chose (``XLA_FLAGS``
+    shards a sweep's chunks, and ``loss_and_grad`` a tuning step's batch, over all cores: one CPU
+    device runs a solve on one core, so with a single device the other cores would sit idle.
+    Per-sample results agree across device counts: the adaptive loop's to rounding, the robust
+    loop's (ESDIRK5) to about its tolerance (``tests/test_batch.py``, ``tests/test_sweep.py``).  Skipped when the user chose (``XLA_FLAGS``
     with ``--xla_force_host_platform_device_count``, or ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when
     JAX is already running (the CLI called in-process).  Only the CPU platform is affected: on a GPU
     machine the sweep still runs on the GPUs."""
@@ -333,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    _setup_jax(cpu_devices=args.func in (_cmd_sweep, _cmd_gallery))  # first: before jax and equinox are imported
+    _setup_jax(cpu_devices=args.func in (_cmd_sweep, _cmd_gallery, _cmd_tune))  # first: before jax and equinox are imported
 
     from .cluster import ClusterError
     from .config import ConfigError

@@ -39,7 +39,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
-from .batch import check_seed, pad_indices, resolve_layout, sharded_vmap
+from .batch import check_seed, pad_indices, replicated, resolve_layout, sharded_vmap
 from .gains import GainSpec, TuneError, apply_gains, check_specs, initial_z
 from .simulation import AbstractRunningCost, LoopTerms, Scenario, SolverConfig, resolve_solver, solution_status, solve
 from .solvers import Tsit5
@@ -259,20 +259,23 @@ def _prepare_indices(indices, n_devices):
 def batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None):
     """``(loss, (mean terms, per-sample terms))`` of the gains ``z`` over samples ``indices``
     (one jit-compiled call; changing z, seeds, weights or plant values never retraces), in the
-    layout of :func:`value_layout`."""
+    layout of :func:`value_layout`.  z is first placed on the call's devices
+    (:func:`hyriso_jax.batch.replicated`), so gains computed from an earlier call's output reuse
+    its program."""
     idx, wts, nd = _prepare_indices(indices, n_devices)
     B = int(np.sum(np.asarray(wts)))
     sequential = value_layout(problem, B) == "sequential"
-    loss, (mean, per) = _loss_jit(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd, sequential)
+    loss, (mean, per) = _loss_jit(replicated(z, nd), problem, idx, wts.astype(problem.nominal.q0.dtype), nd, sequential)
     return loss, (mean, jax.tree.map(lambda x: x[:B], per))
 
 
 def loss_and_grad(z, problem: TuningProblem, indices, n_devices: int | None = None):
     """``((loss, (mean terms, per-sample terms)), ∂loss/∂z)`` in one jit-compiled call, by the
     problem's gradient mode (``problem.gradient``; the same numbers either way up to rounding on
-    the same solver)."""
+    the same solver).  z is placed as in :func:`batch_loss`, so an optimiser's next gains reuse
+    the program of its last."""
     idx, wts, nd = _prepare_indices(indices, n_devices)
-    return _value_and_grad(z, problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
+    return _value_and_grad(replicated(z, nd), problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
 
 
 # --- optimiser ----------------------------------------------------------------------------------

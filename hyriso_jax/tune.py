@@ -19,6 +19,7 @@ import io
 import json
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -268,7 +269,9 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     z0 = initial_z(specs, problem.nominal)
     fp = _fingerprint(dataclasses.replace(cfg, optimizer=opt_cfg))
     state = {"z": z0, "opt_state": optimizer.init(z0), "best_z": z0}
-    meta = {"fingerprint": fp, "step": 0, "history": [], "best_loss": math.inf, "best_step": -1, "name": cfg.name}
+    devices = len(jax.devices())  # the batch is sharded over them (loss_and_grad)
+    meta = {"fingerprint": fp, "step": 0, "history": [], "best_loss": math.inf, "best_step": -1, "name": cfg.name,
+            "devices": devices}
     ckpt = out / "checkpoint.npz"
     remove_stale_temporaries(out)  # a checkpoint a killed run was writing when it died
     if ckpt.exists():
@@ -277,6 +280,11 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
             raise TuneError(f"{out}: holds a different tuning job (config, samples or steps differ); "
                             "use another --out folder or delete this one")
         state, meta = state_c, meta_c
+        if meta.get("devices", devices) != devices:
+            warnings.warn(f"{out}: the checkpoint's steps ran on {meta['devices']} devices and these run on {devices}; "
+                          "a sample's solve agrees across device counts only to rounding, so the resumed history "
+                          "is not bitwise that of an uninterrupted run", stacklevel=2)
+        meta["devices"] = devices
     train_idx = np.arange(cfg.samples)
     bar = None
     if progress:
@@ -326,14 +334,16 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     timing_path = out / "timing.json"
     prev = json.loads(timing_path.read_text())["wall_s"] if timing_path.exists() else 0.0
     atomic_write_text(timing_path, json.dumps({"wall_s": prev + wall}))
-    best_z = state["best_z"]
+    # on the host from here: the evaluation's own programs (nominal terms, sweeps) then see the
+    # initial and the tuned gains in one placement, whatever devices the training ran on
+    z0, best_z = jax.device_get((z0, state["best_z"]))
     summary: dict[str, Any] = {
         "name": cfg.name, "gradient": cfg.problem.gradient, "steps": meta["step"], "stopped_early": stopped_early or meta["step"] < opt_cfg.steps,
         "best_step": meta["best_step"], "best_loss": meta["best_loss"],
         "initial_loss": meta["history"][0]["loss"] if meta["history"] else math.nan,
         "initial_gains": _plain(gain_values(z0, specs)), "best_gains": _plain(gain_values(best_z, specs)),
         "skipped_steps": int(sum(not math.isfinite(r["loss"]) or not math.isfinite(r["grad_norm"]) for r in meta["history"])),
-        "tuning_wall_s": prev + wall,
+        "tuning_wall_s": prev + wall, "devices": devices,
         "max_grad_norm": max((r["grad_norm"] for r in meta["history"]), default=math.nan),
     }
     # the derivative of a stiff explicit solve can be unstable on long horizons: say so loudly

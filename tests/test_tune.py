@@ -14,6 +14,9 @@ jax.config.update("jax_enable_x64", True)
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import equinox as eqx  # noqa: E402
@@ -206,8 +209,63 @@ def test_resume_gives_the_same_history(cfg, full_run, tmp_path):
     assert not (out / "history.csv").exists()
     T.run_tuning(cfg, out, progress=False, evaluate=False)
     assert T.read_history(out / "history.csv") == T.read_history(ref_out / "history.csv")
+    # a checkpoint from another device count resumes with a warning (the numbers agree to rounding only)
+    with np.load(out / "checkpoint.npz") as f:
+        meta, state = json.loads(str(f["meta"])), f["state"]
+    assert meta["devices"] == len(jax.devices())
+    meta["devices"] = 7
+    np.savez(out / "checkpoint.npz", meta=np.asarray(json.dumps(meta)), state=state)
+    with pytest.warns(UserWarning, match=f"ran on 7 devices and these run on {len(jax.devices())}"):
+        T.run_tuning(cfg, out, progress=False, evaluate=False)
     # the gain files are written only when asked for (write_gains; the CLI passes config.gains_toml)
     assert not (out / "best_gains.toml").exists() and not (out / "initial_gains.toml").exists()
+
+
+_TWO_DEVICES = r"""
+import json, logging, sys
+import jax
+jax.config.update("jax_num_cpu_devices", 2)
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_log_compiles", True)
+import numpy as np
+from hyriso_jax import tune as T
+from hyriso_jax.config import load_tune
+
+compiled = []
+
+
+class Count(logging.Handler):
+    def emit(self, record):
+        msg = record.getMessage()
+        if msg.startswith("Finished XLA compilation of") and "_loss_jit" in msg:
+            compiled.append(msg)
+
+
+logging.getLogger("jax").addHandler(Count())
+cfg = load_tune(sys.argv[1])
+z0 = T.initial_z(cfg.problem.specs, cfg.problem.nominal)
+idx = np.arange(cfg.samples)
+loss0, _ = T.batch_loss(z0, cfg.problem, idx)
+z1 = {k: v * (1.0 + 0.0 * loss0) for k, v in z0.items()}  # the same gains, computed from the call's output
+loss1, _ = T.batch_loss(z1, cfg.problem, idx)
+print(json.dumps({"devices": len(jax.devices()), "z1_devices": len(z1["lam"].sharding.device_set),
+                  "compiled": len(compiled), "same": float(loss0) == float(loss1)}))
+"""
+
+
+def test_gains_computed_on_two_devices_reuse_the_program(tmp_path):
+    """On two devices a call's outputs are replicated over both; gains computed from them (what
+    an optimiser does between steps) reach the next call in that placement, which must not
+    compile the program again."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    env.pop("XLA_FLAGS", None)
+    res = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(_write(tmp_path))], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["devices"] == 2 and out["z1_devices"] == 2  # the case this test is about
+    assert out["compiled"] == 1, "batch_loss compiled again for gains placed on both devices"
+    assert out["same"]
 
 
 def test_changed_config_refused_in_the_same_folder(cfg, full_run):

@@ -8,6 +8,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import dataclasses  # noqa: E402
+import json  # noqa: E402
 import os  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
@@ -180,3 +181,6 @@ def test_sigkill_and_resume_gives_the_same_history(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     ha, hb = T.read_history(a / "history.csv"), T.read_history(b / "history.csv")
     assert len(ha) == 10 and ha == hb  # every loss, term, gradient norm and gain, to the last bit
+    # `hyriso tune` makes each core a device, as `hyriso sweep` does, and the batch ran over them
+    cores = int(os.environ.get("HYRISO_CPU_DEVICES") or len(os.sched_getaffinity(0)))
+    assert json.loads((b / "summary.json").read_text())["devices"] == cores
