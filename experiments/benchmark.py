@@ -690,7 +690,7 @@ def bench_tune_cli(name: str = "circle_adaptive", steps: int | None = None) -> d
         summary = json.loads((Path(tmp) / "out" / "summary.json").read_text()) if res.returncode == 0 else {}
     row = {"mode": "cli", "config": name, "steps": summary.get("steps", steps), "wall_s": wall, "returncode": res.returncode,
            "gradient": summary.get("gradient"), "initial_loss": summary.get("initial_loss"), "best_loss": summary.get("best_loss"),
-           "tuning_wall_s": summary.get("tuning_wall_s"),
+           "tuning_wall_s": summary.get("tuning_wall_s"), "devices": summary.get("devices"),
            "held_out": {k: summary.get("evaluation", {}).get(k) for k in ("initial_loss", "tuned_loss")}}
     print(f"  hyriso tune {name}: {wall:.1f} s end to end ({row['steps']} steps, {row['gradient']} mode), "
           f"loss {row['initial_loss']} -> {row['best_loss']}", flush=True)
@@ -758,10 +758,12 @@ def write_markdown(path: Path, res: dict) -> None:
     cli_rows = [r for r in res.get("tuning", []) if r["mode"] == "cli"]
     if cli_rows:
         L += ["### `hyriso tune` end to end (new process, no compilation cache, held-out evaluation included)", "",
-              "| config | steps | gradient | wall [s] | of it tuning [s] | training loss | held-out loss |", "|---|---|---|---|---|---|---|"]
+              "| config | steps | gradient | devices | wall [s] | of it tuning [s] | training loss | held-out loss |",
+              "|---|---|---|---|---|---|---|---|"]
         for r in cli_rows:
             h = r.get("held_out") or {}
-            L.append(f"| {r['config']} | {r['steps']} | {r['gradient']} | {r['wall_s']:.1f} | {r.get('tuning_wall_s') or float('nan'):.1f} | "
+            L.append(f"| {r['config']} | {r['steps']} | {r['gradient']} | {r.get('devices') or '?'} | {r['wall_s']:.1f} | "
+                     f"{r.get('tuning_wall_s') or float('nan'):.1f} | "
                      f"{r['initial_loss']:.4g} → {r['best_loss']:.4g} | {h.get('initial_loss') or float('nan'):.4g} → "
                      f"{h.get('tuned_loss') or float('nan'):.4g} |")
         L.append("")

@@ -110,8 +110,8 @@ def _tuning(rec) -> str:
     cli = [r for r in rec["tuning"] if r.get("mode") == "cli"]
     if cli:
         out += "\n\n`hyriso tune` end to end (new process, no compilation cache, held-out evaluation included):\n\n" + _table(
-            ["config", "steps", "gradient", "wall [s]", "of it tuning [s]", "initial loss", "best loss"],
-            [[r["config"], r["steps"], r["gradient"], r["wall_s"], r.get("tuning_wall_s"), r.get("initial_loss"),
+            ["config", "steps", "gradient", "devices", "wall [s]", "of it tuning [s]", "initial loss", "best loss"],
+            [[r["config"], r["steps"], r["gradient"], r.get("devices"), r["wall_s"], r.get("tuning_wall_s"), r.get("initial_loss"),
               r.get("best_loss")] for r in cli])
     return out
 
