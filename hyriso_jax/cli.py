@@ -80,10 +80,11 @@ def _cpu_devices_per_core() -> None:
     shards a sweep's chunks, and ``loss_and_grad`` a tuning step's batch, over all cores: one CPU
     device runs a solve on one core, so with a single device the other cores would sit idle.
     Per-sample results agree across device counts: the adaptive loop's to rounding, the robust
-    loop's (ESDIRK5) to about its tolerance (``tests/test_batch.py``, ``tests/test_sweep.py``).  Skipped when the user chose (``XLA_FLAGS``
-    with ``--xla_force_host_platform_device_count``, or ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when
-    JAX is already running (the CLI called in-process).  Only the CPU platform is affected: on a GPU
-    machine the sweep still runs on the GPUs."""
+    loop's (ESDIRK5) to about its tolerance (``tests/test_batch.py``, ``tests/test_sweep.py``).
+    Skipped when the user chose (``XLA_FLAGS`` with ``--xla_force_host_platform_device_count``, or
+    ``HYRISO_CPU_DEVICES=n``, n ≥ 1) and when JAX is already running (the CLI called in-process).
+    Only the CPU platform is affected: on a GPU machine the sweep and the tuner still run on the
+    GPUs."""
     import jax
 
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
