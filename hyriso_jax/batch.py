@@ -105,14 +105,16 @@ def _samples_mesh(n_devices: int) -> jax.sharding.Mesh:
 
 
 def replicated(tree, n_devices: int):
-    """``tree`` with its arrays (NumPy or JAX) committed to the first ``n_devices`` local devices,
-    a copy on each: the layout in which :func:`sharded_vmap`'s callers return their
-    replicated results.  A call that takes its own earlier output (an optimiser's gains, say)
-    then sees its inputs in one layout, and its compiled program is reused rather than compiled
-    again for the new placement."""
-    sharding = (jax.sharding.SingleDeviceSharding(jax.devices()[0]) if n_devices == 1
-                else jax.sharding.NamedSharding(_samples_mesh(n_devices), P()))
-    return jax.tree.map(lambda x: jax.device_put(x, sharding) if isinstance(x, (np.ndarray, jax.Array)) else x, tree)
+    """``tree`` with its array-like leaves committed to the first ``n_devices`` of
+    ``jax.devices()`` (the devices :func:`sharded_vmap` shards over), a copy on each: the layout
+    in which a jit-compiled caller of :func:`sharded_vmap` returns its replicated results.  A call
+    that takes its own earlier output (an optimiser's gains, say) then sees its inputs in one
+    layout, and its compiled program is reused rather than compiled again for the new placement.
+    With one device ``tree`` is returned as it is (nothing is replicated there)."""
+    if n_devices == 1:
+        return tree
+    sharding = jax.sharding.NamedSharding(_samples_mesh(n_devices), P())
+    return jax.tree.map(lambda x: jax.device_put(x, sharding) if eqx.is_array_like(x) else x, tree)
 
 
 def pad_indices(indices, n_devices: int) -> tuple[np.ndarray, int]:

@@ -6,7 +6,8 @@ The gains and their parameterisation are :mod:`hyriso_jax.gains`, the objective
 learning-rate schedule, wrapped in ``optax.apply_if_finite`` (a step with a non-finite gradient
 is skipped, not applied).  :func:`run_tuning` checkpoints every k steps (one atomically written
 file) and an interrupted run resumes from the last checkpoint with a history identical to an
-uninterrupted run.
+uninterrupted run on the same number of devices (each step's batch is sharded over
+``jax.devices()``; the checkpoint records their count and a resume on another count warns).
 """
 
 from __future__ import annotations
@@ -280,10 +281,12 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
             raise TuneError(f"{out}: holds a different tuning job (config, samples or steps differ); "
                             "use another --out folder or delete this one")
         state, meta = state_c, meta_c
-        if meta.get("devices", devices) != devices:
-            warnings.warn(f"{out}: the checkpoint's steps ran on {meta['devices']} devices and these run on {devices}; "
-                          "a sample's solve agrees across device counts only to rounding, so the resumed history "
-                          "is not bitwise that of an uninterrupted run", stacklevel=2)
+        if meta.get("devices") != devices:
+            ran = f"ran on {meta['devices']} devices" if "devices" in meta else "do not record their device count"
+            warnings.warn(f"{out}: the checkpoint's steps {ran} and these run on {devices}; a sample's solve agrees "
+                          "across device counts only to rounding (explicit solvers) or to about the solver's "
+                          "tolerance (implicit ones), so the resumed history may differ from an uninterrupted "
+                          "run's in the last digits", stacklevel=2)
         meta["devices"] = devices
     train_idx = np.arange(cfg.samples)
     bar = None

@@ -15,6 +15,7 @@ import dataclasses  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import os  # noqa: E402
+import re  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -217,6 +218,10 @@ def test_resume_gives_the_same_history(cfg, full_run, tmp_path):
     np.savez(out / "checkpoint.npz", meta=np.asarray(json.dumps(meta)), state=state)
     with pytest.warns(UserWarning, match=f"ran on 7 devices and these run on {len(jax.devices())}"):
         T.run_tuning(cfg, out, progress=False, evaluate=False)
+    del meta["devices"]  # a checkpoint of an earlier version
+    np.savez(out / "checkpoint.npz", meta=np.asarray(json.dumps(meta)), state=state)
+    with pytest.warns(UserWarning, match="do not record their device count"):
+        T.run_tuning(cfg, out, progress=False, evaluate=False)
     # the gain files are written only when asked for (write_gains; the CLI passes config.gains_toml)
     assert not (out / "best_gains.toml").exists() and not (out / "initial_gains.toml").exists()
 
@@ -237,7 +242,7 @@ compiled = []
 class Count(logging.Handler):
     def emit(self, record):
         msg = record.getMessage()
-        if msg.startswith("Finished XLA compilation of") and "_loss_jit" in msg:
+        if msg.startswith("Finished XLA compilation of"):
             compiled.append(msg)
 
 
@@ -245,11 +250,16 @@ logging.getLogger("jax").addHandler(Count())
 cfg = load_tune(sys.argv[1])
 z0 = T.initial_z(cfg.problem.specs, cfg.problem.nominal)
 idx = np.arange(cfg.samples)
-loss0, _ = T.batch_loss(z0, cfg.problem, idx)
-z1 = {k: v * (1.0 + 0.0 * loss0) for k, v in z0.items()}  # the same gains, computed from the call's output
-loss1, _ = T.batch_loss(z1, cfg.problem, idx)
-print(json.dumps({"devices": len(jax.devices()), "z1_devices": len(z1["lam"].sharding.device_set),
-                  "compiled": len(compiled), "same": float(loss0) == float(loss1)}))
+out = {"devices": len(jax.devices())}
+for name, f in (("_loss_jit", T.batch_loss), ("_value_and_grad", T.loss_and_grad)):
+    r0 = f(z0, cfg.problem, idx)
+    loss0 = r0[0] if name == "_loss_jit" else r0[0][0]
+    z1 = {k: v * (1.0 + 0.0 * loss0) for k, v in z0.items()}  # the same gains, computed from the call's output
+    r1 = f(z1, cfg.problem, idx)
+    loss1 = r1[0] if name == "_loss_jit" else r1[0][0]
+    out[name] = {"z1_devices": len(z1["lam"].sharding.device_set), "same": float(loss0) == float(loss1),
+                 "compiled": sum(name in m for m in compiled)}
+print(json.dumps(out))
 """
 
 
@@ -257,15 +267,18 @@ def test_gains_computed_on_two_devices_reuse_the_program(tmp_path):
     """On two devices a call's outputs are replicated over both; gains computed from them (what
     an optimiser does between steps) reach the next call in that placement, which must not
     compile the program again."""
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    env.pop("XLA_FLAGS", None)
+    # the loop-kernel flags as here, without a device count a user may have forced
+    flags = re.sub(r"--xla_force_host_platform_device_count=\S+", "", os.environ.get("XLA_FLAGS", ""))
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]), XLA_FLAGS=flags)
     res = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(_write(tmp_path))], env=env,
-                         capture_output=True, text=True, timeout=600)
+                         capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
-    assert out["devices"] == 2 and out["z1_devices"] == 2  # the case this test is about
-    assert out["compiled"] == 1, "batch_loss compiled again for gains placed on both devices"
-    assert out["same"]
+    assert out["devices"] == 2
+    for name in ("_loss_jit", "_value_and_grad"):  # batch_loss, loss_and_grad
+        assert out[name]["z1_devices"] == 2  # the case this test is about
+        assert out[name]["compiled"] == 1, f"{name} compiled again for gains placed on both devices"
+        assert out[name]["same"]
 
 
 def test_changed_config_refused_in_the_same_folder(cfg, full_run):

@@ -181,6 +181,7 @@ def test_sigkill_and_resume_gives_the_same_history(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     ha, hb = T.read_history(a / "history.csv"), T.read_history(b / "history.csv")
     assert len(ha) == 10 and ha == hb  # every loss, term, gradient norm and gain, to the last bit
-    # `hyriso tune` makes each core a device, as `hyriso sweep` does, and the batch ran over them
-    cores = int(os.environ.get("HYRISO_CPU_DEVICES") or len(os.sched_getaffinity(0)))
-    assert json.loads((b / "summary.json").read_text())["devices"] == cores
+    # `hyriso tune` makes each core a device, as `hyriso sweep` does, and records the count it ran on
+    if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        assert json.loads((b / "summary.json").read_text())["devices"] == int(os.environ.get("HYRISO_CPU_DEVICES") or cores)
