@@ -218,14 +218,31 @@ def batch_metrics(
     single solve (``simulate``) or a vmapped batch they agree to rounding, which the robust
     loop's Newton iterations amplify to about 1e-8 relative.
     """
+    args, padded, B = _batch_args(nominal, controllers, model, seed, indices, config, n_devices, layout)
+    out = _batch_sharded(*args) if programs is None else programs(_batch_sharded, *args)
+    return jax.tree.map(lambda x: x[:B], out) if padded != B else out
+
+
+def _batch_args(nominal, controllers, model, seed, indices, config, n_devices, layout):
+    """The arguments of :func:`batch_metrics`'s program, the padded batch width and B."""
     n_devices = n_devices or len(jax.devices())
     check_seed(seed)
     idx_p, B = pad_indices(indices, n_devices)
     layout = resolve_layout(layout, controllers, config, B)
     args = (jnp.asarray(idx_p), jnp.asarray(seed, jnp.uint32), nominal, dict(controllers), model, config, n_devices,
             layout)
-    out = _batch_sharded(*args) if programs is None else programs(_batch_sharded, *args)
-    return jax.tree.map(lambda x: x[:B], out) if idx_p.shape[0] != B else out
+    return args, idx_p.shape[0], B
+
+
+def _compile_batch_metrics(nominal: Scenario, controllers: Mapping[str, AbstractController], model: UncertaintyModel,
+                          seed: int, indices: Int[Array, " B"] | np.ndarray, config: SolverConfig = SolverConfig(),
+                          n_devices: int | None = None, layout: str = "auto") -> None:
+    """Compile, without running it, the program that :func:`batch_metrics` runs for these
+    arguments (the values do not matter, only what its program depends on: structure, shapes,
+    B), so that the call then starts at once.  It runs nothing on the devices, so it may run in
+    a thread beside other work (XLA compiles without holding Python's lock)."""
+    args, _, _ = _batch_args(nominal, controllers, model, seed, indices, config, n_devices, layout)
+    _batch_sharded.lower(*args).compile()
 
 
 def _program_key(scenario: Scenario, solver: SolverConfig) -> tuple:

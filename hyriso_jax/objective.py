@@ -262,11 +262,25 @@ def batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None)
     layout of :func:`value_layout`.  z is first placed on the call's devices
     (:func:`hyriso_jax.batch.replicated`), so gains computed from an earlier call's output reuse
     its program."""
+    args, B = _loss_args(z, problem, indices, n_devices)
+    loss, (mean, per) = _loss_jit(*args)
+    return loss, (mean, jax.tree.map(lambda x: x[:B], per))
+
+
+def _loss_args(z, problem: TuningProblem, indices, n_devices: int | None):
+    """The arguments of :func:`batch_loss`'s program, and B."""
     idx, wts, nd = _prepare_indices(indices, n_devices)
     B = int(np.sum(np.asarray(wts)))
     sequential = value_layout(problem, B) == "sequential"
-    loss, (mean, per) = _loss_jit(replicated(z, nd), problem, idx, wts.astype(problem.nominal.q0.dtype), nd, sequential)
-    return loss, (mean, jax.tree.map(lambda x: x[:B], per))
+    return (replicated(z, nd), problem, idx, wts.astype(problem.nominal.q0.dtype), nd, sequential), B
+
+
+def _compile_batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None) -> None:
+    """Compile, without running it, the program that :func:`batch_loss` runs for these
+    arguments (only their structure, shapes and B matter), so that the call then starts at once.
+    It runs nothing on the devices, so it may run in a thread beside other work."""
+    args, _ = _loss_args(z, problem, indices, n_devices)
+    _loss_jit.lower(*args).compile()
 
 
 def loss_and_grad(z, problem: TuningProblem, indices, n_devices: int | None = None):

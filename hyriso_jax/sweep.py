@@ -21,7 +21,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from .batch import batch_metrics, resolve_layout
+from .batch import _compile_batch_metrics, batch_metrics, resolve_layout
 from .controllers import AbstractController
 from .metrics import status_name
 from .plotting import save_ecdf
@@ -248,6 +248,13 @@ def compute_chunk(cfg: SweepConfig, out: str | Path, start: int, stop: int,
     np.savez(buf, **flat)
     atomic_write_bytes(_chunk_path(out, start, stop), buf.getvalue())
     return stop - start
+
+
+def _compile_chunk(cfg: SweepConfig) -> None:
+    """Compile, without running it, the program that :func:`compute_chunk` runs for every chunk
+    of ``cfg`` (see :func:`hyriso_jax.batch._compile_batch_metrics`)."""
+    _compile_batch_metrics(cfg.run.scenario, cfg.controllers, cfg.model, cfg.seed, np.arange(cfg.chunk),
+                           cfg.run.solver, layout=cfg.layout)
 
 
 def prepare_sweep(cfg: SweepConfig, out: str | Path, upgrade: bool = False) -> list[tuple[int, int]]:

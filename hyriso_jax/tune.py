@@ -19,8 +19,10 @@ import hashlib
 import io
 import json
 import math
+import threading
 import time
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +48,7 @@ from .objective import (  # noqa: F401
     Objective,
     TrackingCost,
     TuningProblem,
+    _compile_batch_loss,
     batch_loss,
     loss_and_grad,
     make_objective,
@@ -57,7 +60,7 @@ from .objective import (  # noqa: F401
 from .plotting import save_ecdf
 from .runner import RunConfig, atomic_write_bytes, atomic_write_text, hash_tree, remove_stale_temporaries, to_jsonable
 from .simulation import Scenario
-from .sweep import SweepConfig, load_results, run_sweep
+from .sweep import SweepConfig, _compile_chunk, load_results, run_sweep
 from .xla_flags import filter_jit
 
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
@@ -252,7 +255,8 @@ def _load_checkpoint(path: Path, template: dict) -> tuple[dict, dict]:
 
 
 def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progress: bool = True,
-               stop_after: int | None = None, evaluate: bool = True, write_gains=None) -> dict[str, Any]:
+               stop_after: int | None = None, evaluate: bool = True, write_gains=None,
+               compile_ahead: bool = True) -> dict[str, Any]:
     """Run (or resume) a tuning job into ``out``; returns the summary (also in ``summary.json``).
 
     Writes ``history.csv``, ``checkpoint.npz`` (every ``checkpoint_every`` steps), at the end
@@ -260,6 +264,12 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     name, summary) -> str`` (the CLI passes :func:`hyriso_jax.config.gains_toml`) also
     ``best_gains.toml`` / ``initial_gains.toml``.  ``stop_after`` ends the call after that many
     new steps *without* writing a checkpoint, as a kill would (for tests of resumption).
+
+    With ``evaluate`` and ``compile_ahead``, a thread compiles the evaluation's programs while
+    the training runs (:func:`_compile_evaluation`): they are the same programs the evaluation
+    would compile for itself, so the results are the same, and XLA compiles without Python's
+    lock, on a core the first gradient's compile leaves idle.  It costs the memory of one more
+    compile at a time; interrupted, the process ends after the compile under way.
     """
 
     out = Path(out)
@@ -289,6 +299,8 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
                           "run's in the last digits", stacklevel=2)
         meta["devices"] = devices
     train_idx = np.arange(cfg.samples)
+    stop_compiling = threading.Event()
+    ahead = _start(_compile_evaluation, cfg, jax.device_get(z0), stop_compiling) if evaluate and compile_ahead else None
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -304,6 +316,8 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
                 stopped_early = True
                 break
             if stop_after is not None and new >= stop_after:
+                stop_compiling.set()
+                _finish(ahead)
                 return {"complete": False, "step": meta["step"]}
             z_before = z
             if cfg.multi:
@@ -327,6 +341,9 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
             if meta["step"] % opt_cfg.checkpoint_every == 0:
                 state.update(z=z, opt_state=opt_state)
                 _save_checkpoint(ckpt, state, meta)
+    except BaseException:
+        stop_compiling.set()  # the compile under way ends; the thread starts no other
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -340,6 +357,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     # on the host from here: the evaluation's own programs (nominal terms, sweeps) then see the
     # initial and the tuned gains in one placement, whatever devices the training ran on
     z0, best_z = jax.device_get((z0, state["best_z"]))
+    _finish(ahead)
     summary: dict[str, Any] = {
         "name": cfg.name, "gradient": cfg.problem.gradient, "steps": meta["step"], "stopped_early": stopped_early or meta["step"] < opt_cfg.steps,
         "best_step": meta["best_step"], "best_loss": meta["best_loss"],
@@ -386,6 +404,10 @@ def _nominal_terms_jit(problem, z):
     return solve_costs(sc, problem.objective, problem.solver)
 
 
+def _compile_nominal_terms(problem, z) -> None:
+    _nominal_terms_jit.lower(problem, z).compile()
+
+
 def _nominal_terms(problem, z) -> dict[str, float]:
     return {k: float(v) for k, v in _nominal_terms_jit(problem, z).items() if k in ("total",) + LOSS_TERMS}
 
@@ -415,10 +437,53 @@ def held_out_sweep(cfg: TuneConfig, sc: Scenario, name: str) -> SweepConfig:
                        min(cfg.eval_samples, 64), cfg.eval_seed, cfg.source, {"tuning": cfg.name, "gains": name})
 
 
+def _held_out_problem(cfg: TuneConfig) -> TuningProblem:
+    """The tuning problem on the held-out samples (``eval_seed``)."""
+    return dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
+
+
+def _compile_evaluation(cfg: TuneConfig, z0, stop: threading.Event) -> None:
+    """Compile, without running them, the programs of the end of :func:`run_tuning` for the job
+    and each further scenario: the nominal terms, the held-out loss and the held-out sweep's
+    chunk.  ``z0`` is the initial gains on the host, as the evaluation passes them; only the
+    programs' structure and shapes matter.  Nothing runs on the devices, so no collective of
+    this thread's programs can interleave with the training's.  Stops before the next compile
+    once ``stop`` is set."""
+    for one in [cfg] + [cfg.for_scenario(t) for t in cfg.scenarios]:
+        problem, specs = one.problem, one.problem.specs
+        sweep = held_out_sweep(one, apply_gains(problem.nominal, z0, specs), f"{one.name}_initial")
+        for compile_one, args in ((_compile_nominal_terms, (problem, z0)),
+                                  (_compile_batch_loss, (z0, _held_out_problem(one), np.arange(one.eval_samples))),
+                                  (_compile_chunk, (sweep,))):
+            if stop.is_set():
+                return
+            compile_one(*args)
+
+
+def _start(fn, *args) -> Future:
+    """``fn(*args)`` in a thread of its own, as a future."""
+    pool = ThreadPoolExecutor(1, thread_name_prefix="hyriso-compile")
+    future = pool.submit(fn, *args)
+    pool.shutdown(wait=False)  # the thread ends with fn
+    return future
+
+
+def _finish(ahead: Future | None) -> None:
+    """Wait for the evaluation's compiles; if one failed, warn: the evaluation then compiles
+    (and reports the error of) that program itself."""
+    if ahead is None:
+        return
+    try:
+        ahead.result()
+    except Exception as exc:
+        warnings.warn(f"compiling the evaluation during the training failed ({type(exc).__name__}: {exc}); "
+                      "the evaluation compiles its programs as it runs them", RuntimeWarning, stacklevel=3)
+
+
 def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[str, Any]:
     """Initial vs tuned gains on held-out samples (``eval_seed``): the objective's terms and the
     sweep statistics of both, paired by sample."""
-    held = dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
+    held = _held_out_problem(cfg)
     res: dict[str, Any] = {"eval_seed": cfg.eval_seed, "eval_samples": cfg.eval_samples}
     per = {}
     for label, z in (("initial", z0), ("tuned", best_z)):

@@ -13,6 +13,7 @@ jax.config.update("jax_enable_x64", True)
 
 import dataclasses  # noqa: E402
 import json  # noqa: E402
+import logging  # noqa: E402
 import math  # noqa: E402
 import os  # noqa: E402
 import re  # noqa: E402
@@ -279,6 +280,44 @@ def test_gains_computed_on_two_devices_reuse_the_program(tmp_path):
         assert out[name]["z1_devices"] == 2  # the case this test is about
         assert out[name]["compiled"] == 1, f"{name} compiled again for gains placed on both devices"
         assert out[name]["same"]
+
+
+def test_evaluation_programs_compile_during_the_training(cfg, tmp_path, monkeypatch):
+    """run_tuning compiles the held-out evaluation's programs in a thread while it trains, and the
+    evaluation then runs those same programs: nothing of the nominal terms, the held-out loss or
+    the held-out sweep compiles after the training.  (5 held-out samples, a batch width no other
+    test uses, so that this test's held-out loss and sweep programs are new to the process.)"""
+    one = dataclasses.replace(cfg, eval_samples=5)
+    names = ("jit(_nominal_terms_jit)", "jit(_loss_jit)", "jit(_batch_sharded)")
+    compiled, marks = [], []
+
+    class Count(logging.Handler):
+        def emit(self, record):
+            msg = record.getMessage()
+            if msg.startswith("Finished XLA compilation of"):
+                compiled.append(msg)
+
+    finish = T._finish
+
+    def finishing(ahead):
+        finish(ahead)
+        marks.append((ahead is not None, len(compiled)))  # the training and the compiles ahead are done
+
+    monkeypatch.setattr(T, "_finish", finishing)
+    handler, logger, was = Count(), logging.getLogger("jax"), jax.config.jax_log_compiles
+    logger.addHandler(handler)
+    jax.config.update("jax_log_compiles", True)
+    try:
+        s = T.run_tuning(one, tmp_path / "out", steps=1, progress=False)
+    finally:
+        jax.config.update("jax_log_compiles", was)
+        logger.removeHandler(handler)
+    assert s["evaluation"]["eval_samples"] == 5 and np.isfinite(s["evaluation"]["tuned_loss"])
+    assert len(marks) == 1 and marks[0][0], "no compile thread ran"
+    ahead, after = compiled[: marks[0][1]], compiled[marks[0][1]:]
+    for name in names[1:]:
+        assert any(name in m for m in ahead), f"{name} was not compiled during the training"
+    assert not [m for m in after if any(n in m for n in names)], f"the evaluation compiled again: {after}"
 
 
 def test_changed_config_refused_in_the_same_folder(cfg, full_run):
