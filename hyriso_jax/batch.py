@@ -239,8 +239,9 @@ def _compile_batch_metrics(nominal: Scenario, controllers: Mapping[str, Abstract
                           n_devices: int | None = None, layout: str = "auto") -> None:
     """Compile, without running it, the program that :func:`batch_metrics` runs for these
     arguments (the values do not matter, only what its program depends on: structure, shapes,
-    B), so that the call then starts at once.  It runs nothing on the devices, so it may run in
-    a thread beside other work (XLA compiles without holding Python's lock)."""
+    B), so that the call then starts at once.  It runs no compiled program (only the eager
+    single-device operations that build the arguments), so it may run in a thread beside other
+    work (XLA compiles without holding Python's lock)."""
     args, _, _ = _batch_args(nominal, controllers, model, seed, indices, config, n_devices, layout)
     _batch_sharded.lower(*args).compile()
 

@@ -278,7 +278,8 @@ def _loss_args(z, problem: TuningProblem, indices, n_devices: int | None):
 def _compile_batch_loss(z, problem: TuningProblem, indices, n_devices: int | None = None) -> None:
     """Compile, without running it, the program that :func:`batch_loss` runs for these
     arguments (only their structure, shapes and B matter), so that the call then starts at once.
-    It runs nothing on the devices, so it may run in a thread beside other work."""
+    It runs no compiled program (only the eager single-device operations that build the
+    arguments), so it may run in a thread beside other work."""
     args, _ = _loss_args(z, problem, indices, n_devices)
     _loss_jit.lower(*args).compile()
 
@@ -288,8 +289,19 @@ def loss_and_grad(z, problem: TuningProblem, indices, n_devices: int | None = No
     problem's gradient mode (``problem.gradient``; the same numbers either way up to rounding on
     the same solver).  z is placed as in :func:`batch_loss`, so an optimiser's next gains reuse
     the program of its last."""
+    return _value_and_grad(*_grad_args(z, problem, indices, n_devices))
+
+
+def _grad_args(z, problem: TuningProblem, indices, n_devices: int | None):
+    """The arguments of :func:`loss_and_grad`'s program."""
     idx, wts, nd = _prepare_indices(indices, n_devices)
-    return _value_and_grad(replicated(z, nd), problem, idx, wts.astype(problem.nominal.q0.dtype), nd)
+    return replicated(z, nd), problem, idx, wts.astype(problem.nominal.q0.dtype), nd
+
+
+def _lower_loss_and_grad(z, problem: TuningProblem, indices, n_devices: int | None = None):
+    """:func:`loss_and_grad`'s program for these arguments, traced and lowered (JAX's
+    ``Lowered``); its ``.compile()`` compiles the program the call then runs."""
+    return _value_and_grad.lower(*_grad_args(z, problem, indices, n_devices))
 
 
 # --- optimiser ----------------------------------------------------------------------------------

@@ -49,6 +49,7 @@ from .objective import (  # noqa: F401
     TrackingCost,
     TuningProblem,
     _compile_batch_loss,
+    _lower_loss_and_grad,
     batch_loss,
     loss_and_grad,
     make_objective,
@@ -265,11 +266,13 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     ``best_gains.toml`` / ``initial_gains.toml``.  ``stop_after`` ends the call after that many
     new steps *without* writing a checkpoint, as a kill would (for tests of resumption).
 
-    With ``evaluate`` and ``compile_ahead``, a thread compiles the evaluation's programs while
-    the training runs (:func:`_compile_evaluation`): they are the same programs the evaluation
-    would compile for itself, so the results are the same, and XLA compiles without Python's
-    lock, on a core the first gradient's compile leaves idle.  It costs the memory of one more
-    compile at a time; interrupted, the process ends after the compile under way.
+    With ``evaluate`` and ``compile_ahead``, the training's gradient is traced first, then a
+    thread compiles the evaluation's programs while the gradient compiles and the training runs
+    (:func:`_compile_evaluation`).  They are the programs the evaluation would otherwise compile
+    for itself, so the results are the same; XLA compiles without holding Python's lock, mostly
+    on a core the gradient's compile leaves idle.  It costs the memory of one more compile at a
+    time; interrupted, the thread starts no further compile and the process ends once the one
+    under way has finished.
     """
 
     out = Path(out)
@@ -299,8 +302,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
                           "run's in the last digits", stacklevel=2)
         meta["devices"] = devices
     train_idx = np.arange(cfg.samples)
-    stop_compiling = threading.Event()
-    ahead = _start(_compile_evaluation, cfg, jax.device_get(z0), stop_compiling) if evaluate and compile_ahead else None
+    ahead = None
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -311,13 +313,19 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     z, opt_state = state["z"], state["opt_state"]
     stopped_early = False
     try:
+        if evaluate and compile_ahead:
+            # the training's gradients traced first (Python's lock is free again once they compile)
+            steps_ahead = meta["step"] < opt_cfg.steps and not _patience_spent(meta, opt_cfg) and stop_after != 0
+            lowered = [_lower_loss_and_grad(z, t.problem, np.arange(t.samples)) for t in cfg.tasks()] if steps_ahead else []
+            ahead = _Ahead(_compile_evaluation, cfg, jax.device_get(z0))
+            for program in lowered:
+                program.compile()  # the program the first step's call then runs
         while meta["step"] < opt_cfg.steps:
-            if meta["step"] - max(meta["best_step"], 0) >= opt_cfg.patience and meta["best_step"] >= 0:
+            if _patience_spent(meta, opt_cfg):
                 stopped_early = True
                 break
             if stop_after is not None and new >= stop_after:
-                stop_compiling.set()
-                _finish(ahead)
+                _finish(ahead, cancel=True)
                 return {"complete": False, "step": meta["step"]}
             z_before = z
             if cfg.multi:
@@ -342,7 +350,7 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
                 state.update(z=z, opt_state=opt_state)
                 _save_checkpoint(ckpt, state, meta)
     except BaseException:
-        stop_compiling.set()  # the compile under way ends; the thread starts no other
+        _finish(ahead, cancel=True, wait=False)  # the compile under way ends; the thread starts no other
         raise
     finally:
         if bar is not None:
@@ -392,6 +400,11 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
     atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=2))
     _write_report(out, cfg, summary, meta["history"])
     return summary
+
+
+def _patience_spent(meta: dict, opt_cfg: OptimizerConfig) -> bool:
+    """Whether ``patience`` steps have passed without improvement (early stopping)."""
+    return meta["best_step"] >= 0 and meta["step"] - max(meta["best_step"], 0) >= opt_cfg.patience
 
 
 def _plain(d):
@@ -446,9 +459,11 @@ def _compile_evaluation(cfg: TuneConfig, z0, stop: threading.Event) -> None:
     """Compile, without running them, the programs of the end of :func:`run_tuning` for the job
     and each further scenario: the nominal terms, the held-out loss and the held-out sweep's
     chunk.  ``z0`` is the initial gains on the host, as the evaluation passes them; only the
-    programs' structure and shapes matter.  Nothing runs on the devices, so no collective of
-    this thread's programs can interleave with the training's.  Stops before the next compile
-    once ``stop`` is set."""
+    programs' structure and shapes matter.  None of the compiled programs runs here (only the
+    few eager single-device operations that build their arguments), so no collective of this
+    thread's can interleave with the training's.  Stops before the next compile once ``stop``
+    is set.  JAX settings local to the calling thread (``with jax.enable_x64():``) do not reach
+    this one; the evaluation then compiles for itself."""
     for one in [cfg] + [cfg.for_scenario(t) for t in cfg.scenarios]:
         problem, specs = one.problem, one.problem.specs
         sweep = held_out_sweep(one, apply_gains(problem.nominal, z0, specs), f"{one.name}_initial")
@@ -460,24 +475,35 @@ def _compile_evaluation(cfg: TuneConfig, z0, stop: threading.Event) -> None:
             compile_one(*args)
 
 
-def _start(fn, *args) -> Future:
-    """``fn(*args)`` in a thread of its own, as a future."""
-    pool = ThreadPoolExecutor(1, thread_name_prefix="hyriso-compile")
-    future = pool.submit(fn, *args)
-    pool.shutdown(wait=False)  # the thread ends with fn
-    return future
+class _Ahead:
+    """``fn(*args, stop)`` in a thread of its own, ``stop`` a :class:`threading.Event` it checks
+    between its compiles."""
+
+    def __init__(self, fn, *args):
+        self.stop = threading.Event()
+        pool = ThreadPoolExecutor(1, thread_name_prefix="hyriso-compile")
+        self.future: Future = pool.submit(fn, *args, self.stop)
+        pool.shutdown(wait=False)  # the thread ends with fn
 
 
-def _finish(ahead: Future | None) -> None:
-    """Wait for the evaluation's compiles; if one failed, warn: the evaluation then compiles
-    (and reports the error of) that program itself."""
+def _finish(ahead: _Ahead | None, cancel: bool = False, wait: bool = True) -> None:
+    """Wait for the evaluation's compiles (``cancel``: after the one under way); if one failed,
+    warn: the evaluation then compiles (and reports the error of) that program itself.  An
+    interrupt while waiting cancels the rest."""
     if ahead is None:
         return
+    if cancel:
+        ahead.stop.set()
+    if not wait:
+        return
     try:
-        ahead.result()
+        ahead.future.result()
     except Exception as exc:
         warnings.warn(f"compiling the evaluation during the training failed ({type(exc).__name__}: {exc}); "
                       "the evaluation compiles its programs as it runs them", RuntimeWarning, stacklevel=3)
+    except BaseException:  # KeyboardInterrupt while waiting: start no further compile
+        ahead.stop.set()
+        raise
 
 
 def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[str, Any]:

@@ -318,6 +318,7 @@ def test_evaluation_programs_compile_during_the_training(cfg, tmp_path, monkeypa
     for name in names[1:]:
         assert any(name in m for m in ahead), f"{name} was not compiled during the training"
     assert not [m for m in after if any(n in m for n in names)], f"the evaluation compiled again: {after}"
+    assert sum("jit(_value_and_grad)" in m for m in compiled) <= 1  # compiled ahead of the first step, not again
 
 
 def test_changed_config_refused_in_the_same_folder(cfg, full_run):
