@@ -350,7 +350,8 @@ def run_tuning(cfg: TuneConfig, out: str | Path, steps: int | None = None, progr
                 state.update(z=z, opt_state=opt_state)
                 _save_checkpoint(ckpt, state, meta)
     except BaseException:
-        _finish(ahead, cancel=True, wait=False)  # the compile under way ends; the thread starts no other
+        if ahead is not None:
+            ahead.stop.set()  # the compile under way ends; the thread starts no other
         raise
     finally:
         if bar is not None:
@@ -450,6 +451,11 @@ def held_out_sweep(cfg: TuneConfig, sc: Scenario, name: str) -> SweepConfig:
                        min(cfg.eval_samples, 64), cfg.eval_seed, cfg.source, {"tuning": cfg.name, "gains": name})
 
 
+def _gains_sweep(cfg: TuneConfig, z, label: str) -> SweepConfig:
+    """The held-out sweep of the gains ``z`` (``label``: ``"initial"`` or ``"tuned"``)."""
+    return held_out_sweep(cfg, apply_gains(cfg.problem.nominal, z, cfg.problem.specs), f"{cfg.name}_{label}")
+
+
 def _held_out_problem(cfg: TuneConfig) -> TuningProblem:
     """The tuning problem on the held-out samples (``eval_seed``)."""
     return dataclasses.replace(cfg.problem, seed=jnp.asarray(cfg.eval_seed, jnp.uint32))
@@ -465,11 +471,9 @@ def _compile_evaluation(cfg: TuneConfig, z0, stop: threading.Event) -> None:
     is set.  JAX settings local to the calling thread (``with jax.enable_x64():``) do not reach
     this one; the evaluation then compiles for itself."""
     for one in [cfg] + [cfg.for_scenario(t) for t in cfg.scenarios]:
-        problem, specs = one.problem, one.problem.specs
-        sweep = held_out_sweep(one, apply_gains(problem.nominal, z0, specs), f"{one.name}_initial")
-        for compile_one, args in ((_compile_nominal_terms, (problem, z0)),
+        for compile_one, args in ((_compile_nominal_terms, (one.problem, z0)),
                                   (_compile_batch_loss, (z0, _held_out_problem(one), np.arange(one.eval_samples))),
-                                  (_compile_chunk, (sweep,))):
+                                  (_compile_chunk, (_gains_sweep(one, z0, "initial"),))):
             if stop.is_set():
                 return
             compile_one(*args)
@@ -486,7 +490,7 @@ class _Ahead:
         pool.shutdown(wait=False)  # the thread ends with fn
 
 
-def _finish(ahead: _Ahead | None, cancel: bool = False, wait: bool = True) -> None:
+def _finish(ahead: _Ahead | None, cancel: bool = False) -> None:
     """Wait for the evaluation's compiles (``cancel``: after the one under way); if one failed,
     warn: the evaluation then compiles (and reports the error of) that program itself.  An
     interrupt while waiting cancels the rest."""
@@ -494,8 +498,6 @@ def _finish(ahead: _Ahead | None, cancel: bool = False, wait: bool = True) -> No
         return
     if cancel:
         ahead.stop.set()
-    if not wait:
-        return
     try:
         ahead.future.result()
     except Exception as exc:
@@ -520,8 +522,7 @@ def _evaluate(cfg: TuneConfig, out: Path, z0, best_z, progress: bool) -> dict[st
     res["fraction_tuned_better"] = float(np.mean(per["tuned"] < per["initial"]))
     sweeps = {}
     for label, z in (("initial", z0), ("tuned", best_z)):
-        scfg = held_out_sweep(cfg, apply_gains(cfg.problem.nominal, z, cfg.problem.specs), f"{cfg.name}_{label}")
-        summ = run_sweep(scfg, out / "evaluation" / label, progress=progress)
+        summ = run_sweep(_gains_sweep(cfg, z, label), out / "evaluation" / label, progress=progress)
         ctrl = next(iter(summ["controllers"].values()))
         sweeps[label] = load_results(out / "evaluation" / label)
         res[f"{label}_sweep"] = {"failure_rate": ctrl["failure_rate"], "collision_rate": ctrl["collision_rate"],

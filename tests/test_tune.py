@@ -299,8 +299,8 @@ def test_evaluation_programs_compile_during_the_training(cfg, tmp_path, monkeypa
 
     finish = T._finish
 
-    def finishing(ahead):
-        finish(ahead)
+    def finishing(ahead, **kw):
+        finish(ahead, **kw)
         marks.append((ahead is not None, len(compiled)))  # the training and the compiles ahead are done
 
     monkeypatch.setattr(T, "_finish", finishing)
