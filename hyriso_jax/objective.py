@@ -12,7 +12,11 @@ differentiated through ``diffrax.diffeqsolve`` in one of two modes (``GRADIENT_M
 - ``"forward"``: forward-mode sensitivities, one ``jax.jvp`` tangent per tuned scalar, batched as
   one vmapped tangent axis (``jax.jacfwd``) through ``diffrax.ForwardMode``.  The solve runs on
   the loop's own solver (the library's Tsit5, ESDIRK5 for the robust law, as in the sweeps) and
-  needs no checkpoints.
+  needs no checkpoints.  The initial state's tangents are carried as zeros from the start
+  (:func:`~hyriso_jax.simulation.solve`), so JAX transforms the solver's loop once instead of
+  about three times; a controller state that no gain reaches, passing a point where a function
+  of it has an infinite derivative (‖x‖ at x = 0), then gives a NaN gradient: tune such a
+  controller in ``"reverse"`` mode.
 - ``"reverse"``: reverse mode through ``diffrax.RecursiveCheckpointAdjoint``
   (``SolverConfig.checkpoints`` trades memory for recomputation), on diffrax's Tsit5 for the
   library's (:func:`reverse_mode_solver`); cheaper when many scalars are tuned.
@@ -101,6 +105,9 @@ class TrackingCost(AbstractRunningCost):
         else:
             rates["collision"] = jnp.zeros_like(e2)
         return rates
+
+    def constant_terms(self, sc):
+        return frozenset({"collision"}) if sc.obstacles is None else frozenset()
 
 
 def reverse_mode_solver(config: SolverConfig, sc: Scenario):

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int, PyTree
 
 from . import _unrolled as _u
+from ._tangents import carried_tangents
 from .controllers import AbstractController, ControlInputs, damped_pinv, reference_signals_unrolled
 from .disturbances import AbstractDisturbance
 from .dynamics import actuator_gains, solve_spd_unrolled
@@ -277,6 +278,13 @@ class AbstractRunningCost(eqx.Module):
     def rates(self, t, y: dict, terms: LoopTerms, sc: Scenario) -> dict[str, Array]:
         """The integrands at (t, y), given the closed loop's :class:`LoopTerms`."""
 
+    def constant_terms(self, sc: Scenario) -> frozenset[str]:
+        """The names of the integrals whose rate is identically zero for ``sc`` (known when
+        tracing): a forward-mode solve does not carry their tangents from the start
+        (:func:`solve`).  The empty set by default.  Naming an integral that does change costs
+        only tracing time (JAX then finds its tangent itself); the values are the same."""
+        return frozenset()
+
 
 def vector_field(t, y: dict, args) -> dict:
     """dy/dt of the closed loop on ``y = {"q", "qd"}``, plus the controller's state ``"xc"`` if it
@@ -406,7 +414,11 @@ def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | Non
     By default the solution is saved on the uniform grid of ``config.n_save`` points, on
     :func:`resolve_solver`'s solver, with reverse-mode differentiation through
     ``diffrax.RecursiveCheckpointAdjoint``.  ``cost`` integrates a running cost along (its
-    integrals in ``ys["cost"]``); ``extra_jumps`` are further times to step onto.
+    integrals in ``ys["cost"]``); ``extra_jumps`` are further times to step onto.  With
+    ``adjoint=diffrax.ForwardMode()`` the initial state carries zero tangents from the start
+    (but for the cost's :meth:`~AbstractRunningCost.constant_terms`), so that ``jax.jvp`` and
+    ``jax.jacfwd`` transform the solver's loop in one round instead of about three; the values
+    are the same.
     """
     dtype = sc.q0.dtype
     config.tolerances(dtype)  # an unsupported dtype, or tolerances it does not resolve: refused at trace time
@@ -422,6 +434,8 @@ def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | Non
     stepsize = step_size_controller(config, solver, jump_times(sc, extra_jumps), dtype)
     if adjoint is None:
         adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=config.checkpoints)
+    elif isinstance(adjoint, diffrax.ForwardMode):
+        y0 = _carry_tangents(y0, args)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field_jit),
         solver,
@@ -437,6 +451,20 @@ def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | Non
         event=terminal_events(config),
         adjoint=adjoint,
     )
+
+
+def _carry_tangents(y0: dict, args) -> dict:
+    """``y0`` with its tangents carried as zeros from the start (:func:`carried_tangents`,
+    anchored to the scenario's floating-point leaves), but for the running costs' integrals that
+    stay constant, whose tangents no gain ever reaches."""
+    sc, cost = args if isinstance(args, tuple) else (args, None)
+    fixed = frozenset() if cost is None else cost.constant_terms(sc)
+    kept = {k: v for k, v in y0.get("cost", {}).items() if k in fixed}
+    carried = {k: ({n: v for n, v in c.items() if n not in fixed} if k == "cost" else c) for k, c in y0.items()}
+    out = carried_tangents(carried, jax.tree.leaves(eqx.filter(args, eqx.is_inexact_array)))
+    if kept:
+        out["cost"] = {**out["cost"], **kept}
+    return out
 
 
 def solution_status(sol: diffrax.Solution) -> Array:
