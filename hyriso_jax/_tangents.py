@@ -1,4 +1,4 @@
-"""Zero tangents carried as arrays, so that a forward-mode solve's loop is transformed once.
+"""Zero tangents carried as arrays, so that a forward-mode solve's loop takes fewer rounds.
 
 JAX carries a tangent that is known to be zero as a *symbolic* zero.  ``jax.jvp`` of a
 ``while_loop`` then iterates: it transforms the loop body with the carries whose tangents are
@@ -7,7 +7,12 @@ until the set stops growing; ``jax.vmap`` (the tangent axis of ``jax.jacfwd``) d
 for the batched carries, and so do the ``scan``s inside the body.  A closed-loop solve starts
 from a state that does not depend on the gains, so every one of those loops runs about three
 rounds, each one tracing the vector field again.  Giving the initial state a tangent of zeros
-that already depends on the gains' tangents makes the first round the last one.
+that already depends on the gains' tangents leaves two rounds of the solver's loop (diffrax's
+saved state still joins in the first) and settles the scans inside it in their first call.
+
+Measured on a CPU, where the tuner runs its samples one after another.  Where the samples are
+vmapped, the zeros are not batched over them, so the fixpoint of the sample axis still
+iterates as before.
 """
 
 from __future__ import annotations
@@ -19,9 +24,9 @@ from jax.dtypes import float0
 
 @jax.custom_jvp
 def carried_tangents(y, anchor):
-    """``y`` itself.  Under ``jax.jvp`` its tangent is that of ``y``, but never a symbolic zero:
-    a leaf without a tangent gets an array of zeros that depends on (and under ``jax.vmap`` is
-    batched like) the tangents of ``anchor``'s floating-point leaves.
+    """``y`` itself.  Under ``jax.jvp`` its tangent is that of ``y``, but not a symbolic zero
+    whenever any input has a tangent: a leaf without one gets an array of zeros that depends on
+    (and under ``jax.vmap`` is batched like) the tangents of ``anchor``'s floating-point leaves.
 
     The values are exactly those of ``y``'s own tangent (a select, no arithmetic).  What changes
     is that JAX then differentiates every function a leaf flows into, where it would skip the
@@ -42,7 +47,7 @@ def _carried_tangents_jvp(primals, tangents):
     y, anchor = primals
     dy, danchor = tangents
     # one scalar that depends on every tangent of the anchor (never used as a value)
-    link = sum((jnp.sum(d) for d in danchor if d.dtype != float0), jnp.zeros((), jnp.float32))
+    link = sum((jnp.sum(d).astype(jnp.float32) for d in danchor if d.dtype != float0), jnp.zeros((), jnp.float32))
 
     def carried(d):
         if d.dtype == float0:

@@ -13,8 +13,8 @@ differentiated through ``diffrax.diffeqsolve`` in one of two modes (``GRADIENT_M
   one vmapped tangent axis (``jax.jacfwd``) through ``diffrax.ForwardMode``.  The solve runs on
   the loop's own solver (the library's Tsit5, ESDIRK5 for the robust law, as in the sweeps) and
   needs no checkpoints.  The initial state's tangents are carried as zeros from the start
-  (:func:`~hyriso_jax.simulation.solve`), so JAX transforms the solver's loop once instead of
-  about three times; a controller state that no gain reaches, passing a point where a function
+  (:func:`~hyriso_jax.simulation.solve`), so JAX transforms the solver's loop in two rounds
+  instead of three; a controller state that no gain reaches, passing a point where a function
   of it has an infinite derivative (‖x‖ at x = 0), then gives a NaN gradient: tune such a
   controller in ``"reverse"`` mode.
 - ``"reverse"``: reverse mode through ``diffrax.RecursiveCheckpointAdjoint``

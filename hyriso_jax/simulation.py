@@ -417,8 +417,8 @@ def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | Non
     integrals in ``ys["cost"]``); ``extra_jumps`` are further times to step onto.  With
     ``adjoint=diffrax.ForwardMode()`` the initial state carries zero tangents from the start
     (but for the cost's :meth:`~AbstractRunningCost.constant_terms`), so that ``jax.jvp`` and
-    ``jax.jacfwd`` transform the solver's loop in one round instead of about three; the values
-    are the same.
+    ``jax.jacfwd`` transform the solver's loop in two rounds instead of three; the values are
+    the same.
     """
     dtype = sc.q0.dtype
     config.tolerances(dtype)  # an unsupported dtype, or tolerances it does not resolve: refused at trace time
@@ -455,8 +455,8 @@ def solve(sc: Scenario, config: SolverConfig, *, cost: AbstractRunningCost | Non
 
 def _carry_tangents(y0: dict, args) -> dict:
     """``y0`` with its tangents carried as zeros from the start (:func:`carried_tangents`,
-    anchored to the scenario's floating-point leaves), but for the running costs' integrals that
-    stay constant, whose tangents no gain ever reaches."""
+    anchored to the floating-point leaves of ``args``: the scenario and the running cost), but
+    for the running costs' integrals that stay constant, whose tangents no gain ever reaches."""
     sc, cost = args if isinstance(args, tuple) else (args, None)
     fixed = frozenset() if cost is None else cost.constant_terms(sc)
     kept = {k: v for k, v in y0.get("cost", {}).items() if k in fixed}

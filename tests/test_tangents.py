@@ -77,3 +77,20 @@ def test_the_tracking_cost_names_the_integrals_that_stay_constant(name, constant
         assert set(rates) == set(cost.initial(sc))
         for k in constant:
             assert float(rates[k]) == 0.0
+
+
+def test_the_carried_zeros_are_batched_like_the_anchors_tangents():
+    # jacfwd's tangent axis: a carry no input reaches (the loop's clock t) must enter the loop
+    # batched, or jax.vmap needs another round of the loop; its tangent is then (3,), not ()
+    def final_state(w):
+        y0 = carried_tangents({"y": jnp.ones(2), "t": jnp.zeros(())}, [w])
+
+        def body(c):
+            return {"y": c["y"] + 0.01 * (w[:2] * jnp.sin(c["t"]) - c["y"]), "t": c["t"] + 0.01}
+
+        return jax.lax.while_loop(lambda c: c["t"] < 1.0, body, y0)["y"]
+
+    jaxpr = jax.make_jaxpr(jax.jacfwd(final_state))(jnp.array([0.4, -0.9, 0.2]))
+    (loop,) = [e for e in jaxpr.jaxpr.eqns if e.primitive.name == "while"]
+    shapes = sorted(tuple(v.aval.shape) for v in loop.outvars)
+    assert shapes == [(), (2,), (3,), (3, 2)]

@@ -1,6 +1,6 @@
 #!/bin/bash
 # Per-call cost of the forward gradient, the trees before (/work/wt_b4 = bbf1a84) and after
-# (/work/main) alternately, 4 rounds, best and median of 12 calls each (this machine's paths).
+# (/work/main) alternately, 2 rounds, best and median of 12 calls each (this machine's paths).
 HERE=$(cd "$(dirname "$0")" && pwd)
 for round in 1 2; do
   for tree in /work/wt_b4 /work/main; do
