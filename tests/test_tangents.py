@@ -1,4 +1,4 @@
-"""carried_tangents: the identity, whose tangent is never a symbolic zero (hyriso_jax._tangents)."""
+"""carried_tangents: the identity, whose tangent is not a symbolic zero once any input has one (hyriso_jax._tangents)."""
 
 import jax
 import jax.numpy as jnp
@@ -44,7 +44,7 @@ def test_a_free_leaf_is_differentiated_through():
 
 
 def test_a_while_loop_gives_the_same_jacobian():
-    # y_{k+1} = y_k + h (a y_k + b w): the loop's state starts free of w
+    # y_{k+1} = y_k + h (A y_k + w sin t_k): the loop's state starts free of w
     def final_state(w, carry):
         y0 = {"y": jnp.ones(2), "t": jnp.zeros(())}
         if carry:
