@@ -345,6 +345,48 @@ def _second_order_flatten(y):
     return x, unflatten, n
 
 
+def _flat_field(vf, unflatten, t, x, args):
+    """The closed loop's vector field on the flat state ``x = [q, q̇, rest]``."""
+    return _second_order_flatten(vf(t, unflatten(x), args))[0]
+
+
+@eqx.filter_custom_jvp
+def _value_and_frozen_jacobian(t0, x0, args, *, vf, unflatten, n):
+    """``(f(t₀, x₀), G)``: the vector field at the step's start and its Jacobian's rows of q̈ (and
+    Θ̂̇), ``G: Float[Array, "N-n N"]``, by forward differences, f at x₀ and at x₀ + δᵢeᵢ (cheaper to
+    run and to compile than jacfwd's JVPs).  The states one after the other (a scan), not
+    vmapped: it compiles faster, and under a vmapped batch the N perturbed copies of every
+    member's state would no longer fit the caches.
+
+    G only sets the Newton iteration's contraction, not the solution it converges to, so it
+    carries no derivative: the JVP rule differentiates f(t₀, x₀) alone.  Without the rule, a
+    forward-mode solve would carry every tangent through all N + 1 evaluations of the scan, and
+    drop N of them."""
+    delta = jnp.sqrt(jnp.finfo(x0.dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
+    delta = (x0 + delta) - x0  # the step actually taken in floating point
+    X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
+    F = jax.lax.map(lambda x: _flat_field(vf, unflatten, t0, x, args), X)
+    f0 = F[0]
+    return f0, ((F[1:, n:] - f0[None, n:]) / delta[:, None]).T
+
+
+@_value_and_frozen_jacobian.def_jvp
+def _value_and_frozen_jacobian_jvp(primals, tangents, *, vf, unflatten, n):
+    out = _value_and_frozen_jacobian(*primals, vf=vf, unflatten=unflatten, n=n)
+    leaves, treedef = jax.tree.flatten(primals)
+    dots = treedef.flatten_up_to(tangents)
+    moving = [i for i, d in enumerate(dots) if d is not None]
+
+    def field(*moved):
+        inputs = list(leaves)
+        for i, v in zip(moving, moved, strict=True):
+            inputs[i] = v
+        return _flat_field(vf, unflatten, *jax.tree.unflatten(treedef, inputs))
+
+    _, f0_dot = jax.jvp(field, [leaves[i] for i in moving], [dots[i] for i in moving])
+    return out, (f0_dot, None)
+
+
 class ESDIRK5(diffrax.AbstractAdaptiveSolver):
     """Kværnø's ESDIRK 5(4) (the tableau of ``diffrax.Kvaerno5``) with a simplified Newton
     iteration that exploits the closed loop's second-order structure, for the stiff robust loop.
@@ -403,20 +445,10 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         hg = h * _KG
 
         def f(t, x):
-            return _second_order_flatten(terms.vf(t, unflatten(x), args))[0]
+            return _flat_field(terms.vf, unflatten, t, x, args)
 
-        # one Jacobian per step by forward differences, f at y₀ and at y₀ + δᵢeᵢ (cheaper to run
-        # and to compile than jacfwd's JVPs; J only sets the Newton iteration's contraction, not
-        # the solution it converges to, so it carries no gradient).  The states one after the
-        # other (a scan), not vmapped: it compiles faster, and under a vmapped batch the N
-        # perturbed copies of every member's state would no longer fit the caches.
-        delta = jnp.sqrt(jnp.finfo(dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
-        delta = (x0 + delta) - x0  # the step actually taken in floating point
-        X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
-        F = jax.lax.map(lambda x: f(t0, x), X)
-        f0 = F[0]
-        # the rows of q̈ (and Θ̂̇): (N − n, N)
-        G = jax.lax.stop_gradient(((F[1:, n:] - f0[None, n:]) / delta[:, None]).T)
+        f0, G = _value_and_frozen_jacobian(t0, x0, args, vf=terms.vf, unflatten=unflatten, n=n)
+        G = jax.lax.stop_gradient(G)
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]
         S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))

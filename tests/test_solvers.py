@@ -207,6 +207,67 @@ def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
     assert np.isfinite(g) and abs(g) > 1e-4 and abs(g - fd) <= 1e-4 * abs(fd), (g, fd)
 
 
+def test_esdirk5_forward_mode_gradient_matches_finite_differences():
+    # the same derivative as above through diffrax.ForwardMode (the tuner's forward mode): the
+    # step's Jacobian carries no tangent (its JVP rule), the Newton iterations do
+    def final_q(k):
+        term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -a * (y["qd"] - jnp.cos(t)) - y["q"]})
+        y0 = {"q": jnp.array([0.0]), "qd": jnp.array([0.0])}
+        sol = diffrax.diffeqsolve(term, ESDIRK5(rtol=1e-10, atol=1e-12), 0.0, 1.0, 0.01, y0, args=k, max_steps=4000,
+                                  stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12),
+                                  adjoint=diffrax.ForwardMode())
+        return sol.ys["q"][0, 0]
+
+    k, h = jnp.asarray(20.0), 1e-2
+    g = float(jax.jacfwd(final_q)(k))
+    fd = (float(final_q(k + h)) - float(final_q(k - h))) / (2 * h)
+    assert np.isfinite(g) and abs(g) > 1e-4 and abs(g - fd) <= 1e-4 * abs(fd), (g, fd)
+
+
+def _coupled_field(t, y, a):
+    """A nonlinear second-order field with a parameter vector ``a`` and a quadrature state."""
+    q, qd = y["q"], y["qd"]
+    qdd = -a[0] * jnp.sin(q) - a[1] * qd * jnp.abs(qd) + jnp.cos(t) * q[::-1]
+    return {"q": qd, "qd": qdd, "z": jnp.sum(q * q)[None] * a[2]}
+
+
+def test_esdirk5_frozen_jacobian_differentiates_only_the_field_at_the_start():
+    # the helper's JVP against an independent one: the tangent of f(t₀, x₀) is jax.jvp of the
+    # field itself, the Jacobian's is zero, and the primal G matches jacfwd's rows to the
+    # forward-difference error
+    from hyriso_jax.solvers import _second_order_flatten, _value_and_frozen_jacobian
+
+    y0 = {"q": jnp.array([0.3, -0.7]), "qd": jnp.array([0.2, 0.5]), "z": jnp.array([0.1])}
+    x0, unflatten, n = _second_order_flatten(y0)
+    a = jnp.array([2.0, 0.3, 1.5])
+    flat = lambda t, x, a: _second_order_flatten(_coupled_field(t, unflatten(x), a))[0]  # noqa: E731
+    call = lambda x, a: _value_and_frozen_jacobian(0.4, x, a, vf=_coupled_field, unflatten=unflatten, n=n)  # noqa: E731
+    dx, da = jnp.array([1.0, -2.0, 0.5, 0.3, 0.7]), jnp.array([0.2, -1.0, 0.4])
+    (f0, G), (f0_dot, G_dot) = jax.jvp(call, (x0, a), (dx, da))
+    expect_f0, expect_dot = jax.jvp(lambda x, a: flat(0.4, x, a), (x0, a), (dx, da))
+    np.testing.assert_allclose(f0, expect_f0, rtol=1e-14)  # a scan's body may round differently
+    np.testing.assert_allclose(f0_dot, expect_dot, rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(G_dot, np.zeros(G.shape))
+    np.testing.assert_allclose(G, jax.jacfwd(lambda x: flat(0.4, x, a))(x0)[n:], rtol=1e-6, atol=1e-7)
+    # no tangent enters the N + 1 evaluations of the forward differences: the JVP's scan has the
+    # primal's outputs, not twice as many (it had before the rule)
+    jvp_jaxpr = jax.make_jaxpr(lambda x, a, dx, da: jax.jvp(call, (x, a), (dx, da)))(x0, a, dx, da)
+    assert _scan_outputs(jax.make_jaxpr(call)(x0, a)) == [1]
+    assert _scan_outputs(jvp_jaxpr) == [1]
+
+
+def _scan_outputs(closed_jaxpr):
+    """The number of outputs of every ``scan`` in a jaxpr, nested ones included."""
+    counts = []
+    for eqn in closed_jaxpr.jaxpr.eqns:
+        if eqn.primitive.name == "scan":
+            counts.append(len(eqn.outvars))
+        for param in eqn.params.values():
+            if hasattr(param, "jaxpr") and hasattr(param.jaxpr, "eqns"):
+                counts += _scan_outputs(param)
+    return counts
+
+
 # --- Tsit5: diffrax's method with a vmap-friendly stage loop --------------------------------
 
 
