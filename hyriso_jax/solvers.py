@@ -393,6 +393,8 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
 
     * One Jacobian per step (forward differences of the vector field at the step's start, one
       state after the other; only the rows of q̈ and Θ̂̇ are used, since ``∂q̇/∂(q, q̇) = (0, I)``).
+      It carries no derivative: differentiated in either mode, the step is the exact derivative
+      of its Newton iterations with the Jacobian held fixed.
     * The Newton matrix ``W = I − hγJ`` is never formed: eliminating Δq = r_q + hγ Δq̇ leaves a
       system in (Δq̇, ΔΘ̂) only (4 × 4 for the paper robot under the robust law), factorised
       once per step by the unrolled LU of :func:`hyriso_jax._unrolled.lu_factor` (no LAPACK
