@@ -189,37 +189,24 @@ def test_auto_solver_picks_per_controller_kind():
     assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver is None
 
 
-def test_esdirk5_reverse_mode_gradient_matches_finite_differences():
-    # d q(1)/dk through the solve (RecursiveCheckpointAdjoint, as the tuner uses it) for
-    # q̈ = −k (q̇ − cos t) − q: the Jacobian inside the step carries no gradient, the Newton
-    # iterations do, so the derivative of the converged stages is still the implicit one
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_esdirk5_gradient_matches_finite_differences(mode):
+    # d q(1)/dk through the solve, in the tuner's two modes (RecursiveCheckpointAdjoint and
+    # jax.grad; ForwardMode and jax.jacfwd), for q̈ = −k (q̇ − cos t) − q: the Jacobian inside the
+    # step carries no derivative (its JVP rule), the Newton iterations do, so the derivative of
+    # the converged stages is still the implicit one
+    adjoint, derivative = {"reverse": (diffrax.RecursiveCheckpointAdjoint(), jax.grad),
+                           "forward": (diffrax.ForwardMode(), jax.jacfwd)}[mode]
+
     def final_q(k):
         term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -a * (y["qd"] - jnp.cos(t)) - y["q"]})
         y0 = {"q": jnp.array([0.0]), "qd": jnp.array([0.0])}  # (q, q̇) = (sin t, cos t) only after a k-dependent transient
         sol = diffrax.diffeqsolve(term, ESDIRK5(rtol=1e-10, atol=1e-12), 0.0, 1.0, 0.01, y0, args=k, max_steps=4000,
-                                  stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12),
-                                  adjoint=diffrax.RecursiveCheckpointAdjoint())
+                                  stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12), adjoint=adjoint)
         return sol.ys["q"][0, 0]
 
     k, h = jnp.asarray(20.0), 1e-2
-    g = float(jax.grad(final_q)(k))
-    fd = (float(final_q(k + h)) - float(final_q(k - h))) / (2 * h)
-    assert np.isfinite(g) and abs(g) > 1e-4 and abs(g - fd) <= 1e-4 * abs(fd), (g, fd)
-
-
-def test_esdirk5_forward_mode_gradient_matches_finite_differences():
-    # the same derivative as above through diffrax.ForwardMode (the tuner's forward mode): the
-    # step's Jacobian carries no tangent (its JVP rule), the Newton iterations do
-    def final_q(k):
-        term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -a * (y["qd"] - jnp.cos(t)) - y["q"]})
-        y0 = {"q": jnp.array([0.0]), "qd": jnp.array([0.0])}
-        sol = diffrax.diffeqsolve(term, ESDIRK5(rtol=1e-10, atol=1e-12), 0.0, 1.0, 0.01, y0, args=k, max_steps=4000,
-                                  stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12),
-                                  adjoint=diffrax.ForwardMode())
-        return sol.ys["q"][0, 0]
-
-    k, h = jnp.asarray(20.0), 1e-2
-    g = float(jax.jacfwd(final_q)(k))
+    g = float(derivative(final_q)(k))
     fd = (float(final_q(k + h)) - float(final_q(k - h))) / (2 * h)
     assert np.isfinite(g) and abs(g) > 1e-4 and abs(g - fd) <= 1e-4 * abs(fd), (g, fd)
 
