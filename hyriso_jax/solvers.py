@@ -351,7 +351,7 @@ def _flat_field(vf, unflatten, t, x, args):
 
 
 @eqx.filter_custom_jvp
-def _value_and_frozen_jacobian(t0, x0, args, *, vf, unflatten, n):
+def _value_and_frozen_jacobian(vf, t0, x0, args, *, unflatten, n):
     """``(f(t₀, x₀), G)``: the vector field at the step's start and its Jacobian's rows of q̈ (and
     Θ̂̇), ``G: Float[Array, "N-n N"]``, by forward differences, f at x₀ and at x₀ + δᵢeᵢ (cheaper to
     run and to compile than jacfwd's JVPs).  The states one after the other (a scan), not
@@ -361,7 +361,8 @@ def _value_and_frozen_jacobian(t0, x0, args, *, vf, unflatten, n):
     G only sets the Newton iteration's contraction, not the solution it converges to, so it
     carries no derivative: the JVP rule differentiates f(t₀, x₀) alone.  Without the rule, a
     forward-mode solve would carry every tangent through all N + 1 evaluations of the scan, and
-    drop N of them."""
+    drop N of them.  ``vf`` is an argument like the others: a vector field that is a module
+    holding differentiated parameters gets their tangents too."""
     delta = jnp.sqrt(jnp.finfo(x0.dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
     delta = (x0 + delta) - x0  # the step actually taken in floating point
     X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
@@ -371,8 +372,8 @@ def _value_and_frozen_jacobian(t0, x0, args, *, vf, unflatten, n):
 
 
 @_value_and_frozen_jacobian.def_jvp
-def _value_and_frozen_jacobian_jvp(primals, tangents, *, vf, unflatten, n):
-    out = _value_and_frozen_jacobian(*primals, vf=vf, unflatten=unflatten, n=n)
+def _value_and_frozen_jacobian_jvp(primals, tangents, *, unflatten, n):
+    out = _value_and_frozen_jacobian(*primals, unflatten=unflatten, n=n)
     leaves, treedef = jax.tree.flatten(primals)
     dots = treedef.flatten_up_to(tangents)
     moving = [i for i, d in enumerate(dots) if d is not None]
@@ -381,7 +382,8 @@ def _value_and_frozen_jacobian_jvp(primals, tangents, *, vf, unflatten, n):
         inputs = list(leaves)
         for i, v in zip(moving, moved, strict=True):
             inputs[i] = v
-        return _flat_field(vf, unflatten, *jax.tree.unflatten(treedef, inputs))
+        vf, t0, x0, args = jax.tree.unflatten(treedef, inputs)
+        return _flat_field(vf, unflatten, t0, x0, args)
 
     _, f0_dot = jax.jvp(field, [leaves[i] for i in moving], [dots[i] for i in moving])
     return out, (f0_dot, None)
@@ -449,7 +451,7 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         def f(t, x):
             return _flat_field(terms.vf, unflatten, t, x, args)
 
-        f0, G = _value_and_frozen_jacobian(t0, x0, args, vf=terms.vf, unflatten=unflatten, n=n)
+        f0, G = _value_and_frozen_jacobian(terms.vf, t0, x0, args, unflatten=unflatten, n=n)
         G = jax.lax.stop_gradient(G)
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]

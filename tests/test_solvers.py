@@ -9,6 +9,7 @@ jax.config.update("jax_enable_x64", True)
 import dataclasses  # noqa: E402
 
 import diffrax  # noqa: E402
+import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -189,19 +190,31 @@ def test_auto_solver_picks_per_controller_kind():
     assert hconfig.load_run("configs/paper/circle_adaptive.toml").solver.solver is None
 
 
+class _DampedField(eqx.Module):
+    """q̈ = −k (q̇ − cos t) − q as a module holding k (a user's vector field with parameters)."""
+
+    k: jax.Array
+
+    def __call__(self, t, y, args):
+        return {"q": y["qd"], "qd": -self.k * (y["qd"] - jnp.cos(t)) - y["q"]}
+
+
+@pytest.mark.parametrize("carrier", ["args", "module"])
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
-def test_esdirk5_gradient_matches_finite_differences(mode):
+def test_esdirk5_gradient_matches_finite_differences(mode, carrier):
     # d q(1)/dk through the solve, in the tuner's two modes (RecursiveCheckpointAdjoint and
-    # jax.grad; ForwardMode and jax.jacfwd), for q̈ = −k (q̇ − cos t) − q: the Jacobian inside the
-    # step carries no derivative (its JVP rule), the Newton iterations do, so the derivative of
-    # the converged stages is still the implicit one
+    # jax.grad; ForwardMode and jax.jacfwd), for q̈ = −k (q̇ − cos t) − q with k in the solve's
+    # args or in the vector field itself: the Jacobian inside the step carries no derivative
+    # (its JVP rule), the Newton iterations do, so the derivative of the converged stages is
+    # still the implicit one
     adjoint, derivative = {"reverse": (diffrax.RecursiveCheckpointAdjoint(), jax.grad),
                            "forward": (diffrax.ForwardMode(), jax.jacfwd)}[mode]
 
     def final_q(k):
-        term = diffrax.ODETerm(lambda t, y, a: {"q": y["qd"], "qd": -a * (y["qd"] - jnp.cos(t)) - y["q"]})
+        field = _DampedField(k) if carrier == "module" else (lambda t, y, a: _DampedField(a)(t, y, None))
         y0 = {"q": jnp.array([0.0]), "qd": jnp.array([0.0])}  # (q, q̇) = (sin t, cos t) only after a k-dependent transient
-        sol = diffrax.diffeqsolve(term, ESDIRK5(rtol=1e-10, atol=1e-12), 0.0, 1.0, 0.01, y0, args=k, max_steps=4000,
+        sol = diffrax.diffeqsolve(diffrax.ODETerm(field), ESDIRK5(rtol=1e-10, atol=1e-12), 0.0, 1.0, 0.01, y0,
+                                  args=None if carrier == "module" else k, max_steps=4000,
                                   stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12), adjoint=adjoint)
         return sol.ys["q"][0, 0]
 
@@ -228,7 +241,7 @@ def test_esdirk5_frozen_jacobian_differentiates_only_the_field_at_the_start():
     x0, unflatten, n = _second_order_flatten(y0)
     a = jnp.array([2.0, 0.3, 1.5])
     flat = lambda t, x, a: _second_order_flatten(_coupled_field(t, unflatten(x), a))[0]  # noqa: E731
-    call = lambda x, a: _value_and_frozen_jacobian(0.4, x, a, vf=_coupled_field, unflatten=unflatten, n=n)  # noqa: E731
+    call = lambda x, a: _value_and_frozen_jacobian(_coupled_field, 0.4, x, a, unflatten=unflatten, n=n)  # noqa: E731
     dx, da = jnp.array([1.0, -2.0, 0.5, 0.3, 0.7]), jnp.array([0.2, -1.0, 0.4])
     (f0, G), (f0_dot, G_dot) = jax.jvp(call, (x0, a), (dx, da))
     expect_f0, expect_dot = jax.jvp(lambda x, a: flat(0.4, x, a), (x0, a), (dx, da))
