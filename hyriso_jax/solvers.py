@@ -363,23 +363,17 @@ def _value_and_frozen_jacobian(vf, t0, x0, args, *, unflatten, n):
     forward-mode solve would carry every tangent through all N + 1 evaluations of the scan, and
     drop N of them.  ``vf`` is an argument like the others: a vector field that is a module
     holding differentiated parameters gets their tangents too."""
-    delta = _difference_steps(x0)
+    delta = jnp.sqrt(jnp.finfo(x0.dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
+    delta = (x0 + delta) - x0  # the step actually taken in floating point
     X = jnp.concatenate([x0[None], x0[None] + jnp.diag(delta)])
     F = jax.lax.map(lambda x: _flat_field(vf, unflatten, t0, x, args), X)
     f0 = F[0]
     return f0, ((F[1:, n:] - f0[None, n:]) / delta[:, None]).T
 
 
-def _difference_steps(x0):
-    """The forward-difference steps δ: ``Float[Array, "N"]``, as taken in floating point."""
-    delta = jnp.sqrt(jnp.finfo(x0.dtype).eps) * jnp.maximum(jnp.abs(x0), 1.0)
-    return (x0 + delta) - x0
-
-
 @_value_and_frozen_jacobian.def_jvp
 def _value_and_frozen_jacobian_jvp(primals, tangents, *, unflatten, n):
-    # f(t₀, x₀) and its tangent from one jax.jvp; G from the N perturbed states alone
-    vf, t0, x0, args = primals
+    out = _value_and_frozen_jacobian(*primals, unflatten=unflatten, n=n)
     leaves, treedef = jax.tree.flatten(primals)
     dots = treedef.flatten_up_to(tangents)
     moving = [i for i, d in enumerate(dots) if d is not None]
@@ -391,10 +385,8 @@ def _value_and_frozen_jacobian_jvp(primals, tangents, *, unflatten, n):
         vf, t0, x0, args = jax.tree.unflatten(treedef, inputs)
         return _flat_field(vf, unflatten, t0, x0, args)
 
-    f0, f0_dot = jax.jvp(field, [leaves[i] for i in moving], [dots[i] for i in moving])
-    delta = _difference_steps(x0)
-    F = jax.lax.map(lambda x: _flat_field(vf, unflatten, t0, x, args), x0[None] + jnp.diag(delta))
-    return (f0, ((F[:, n:] - f0[None, n:]) / delta[:, None]).T), (f0_dot, None)
+    _, f0_dot = jax.jvp(field, [leaves[i] for i in moving], [dots[i] for i in moving])
+    return out, (f0_dot, None)
 
 
 class ESDIRK5(diffrax.AbstractAdaptiveSolver):
