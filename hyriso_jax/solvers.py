@@ -451,8 +451,7 @@ class ESDIRK5(diffrax.AbstractAdaptiveSolver):
         def f(t, x):
             return _flat_field(terms.vf, unflatten, t, x, args)
 
-        f0, G = _value_and_frozen_jacobian(terms.vf, t0, x0, args, unflatten=unflatten, n=n)
-        G = jax.lax.stop_gradient(G)
+        f0, G = _value_and_frozen_jacobian(terms.vf, t0, x0, args, unflatten=unflatten, n=n)  # G: no tangent
         Gq, Gr = G[:, :n], G[:, n:]
         k = Gr.shape[0]
         S = jnp.eye(k, dtype=dtype) - hg * Gr - (hg * hg) * jnp.pad(Gq, ((0, 0), (0, k - n)))

@@ -235,12 +235,12 @@ def test_esdirk5_frozen_jacobian_differentiates_only_the_field_at_the_start():
     # the helper's JVP against an independent one: the tangent of f(t₀, x₀) is jax.jvp of the
     # field itself, the Jacobian's is zero, and the primal G matches jacfwd's rows to the
     # forward-difference error
-    from hyriso_jax.solvers import _second_order_flatten, _value_and_frozen_jacobian
+    from hyriso_jax.solvers import _flat_field, _second_order_flatten, _value_and_frozen_jacobian
 
     y0 = {"q": jnp.array([0.3, -0.7]), "qd": jnp.array([0.2, 0.5]), "z": jnp.array([0.1])}
     x0, unflatten, n = _second_order_flatten(y0)
     a = jnp.array([2.0, 0.3, 1.5])
-    flat = lambda t, x, a: _second_order_flatten(_coupled_field(t, unflatten(x), a))[0]  # noqa: E731
+    flat = lambda t, x, a: _flat_field(_coupled_field, unflatten, t, x, a)  # noqa: E731
     call = lambda x, a: _value_and_frozen_jacobian(_coupled_field, 0.4, x, a, unflatten=unflatten, n=n)  # noqa: E731
     dx, da = jnp.array([1.0, -2.0, 0.5, 0.3, 0.7]), jnp.array([0.2, -1.0, 0.4])
     (f0, G), (f0_dot, G_dot) = jax.jvp(call, (x0, a), (dx, da))
