@@ -596,7 +596,7 @@ import numpy as np, equinox as eqx, jax.numpy as jnp
 from hyriso_jax import tune as T
 from hyriso_jax.config import load_tune
 from hyriso_jax.gains import GainSpec
-mode, B, horizon, ck, path, shape = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6]
+mode, B, horizon, ck, path, shape, repeat = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6], int(sys.argv[7])
 cfg = load_tune(path)
 p = eqx.tree_at(lambda q: q.nominal.t1, cfg.problem, jnp.asarray(horizon))
 p = dataclasses.replace(p, solver=dataclasses.replace(p.solver, checkpoints=None if ck == "none" else int(ck)),
@@ -607,17 +607,33 @@ if shape != "config":  # every tuned gain as one number ("scalar") or per entry 
 z = T.initial_z(p.specs, p.nominal)
 n_scalars = int(sum(np.size(v) for v in z.values()))
 idx = np.arange(B)
-f = (lambda: T.batch_loss(z, p, idx)) if mode == "value" else (lambda: T.loss_and_grad(z, p, idx))
-t0 = time.perf_counter(); out = jax.block_until_ready(f()); first = time.perf_counter() - t0
+pv = dataclasses.replace(p, gradient="forward")  # the value on the loop's own solver, as in the value's row
+value = lambda: T.batch_loss(z, pv, idx)
+f = value if mode == "value" else (lambda: T.loss_and_grad(z, p, idx))
+
+
+def timed(fn):
+    t0 = time.perf_counter(); out = jax.block_until_ready(fn()); return time.perf_counter() - t0, out
+
+
+first, out = timed(f)
 times = []
-for _ in range(2):
-    t0 = time.perf_counter(); out = jax.block_until_ready(f()); times.append(time.perf_counter() - t0)
+for _ in range(repeat):
+    t, out = timed(f); times.append(t)
+peak = peak_rss_mb()  # before anything else is compiled in this process
+row = {"mode": mode, "n_scalars": n_scalars, "compile_plus_first_s": first, "wall_s": min(times), "calls_s": times}
+if mode != "value":
+    # the value compiled in this process too, then value and gradient calls in turn: a ratio
+    # whose two figures saw the same machine at the same time
+    timed(value)
+    pairs = [(timed(value)[0], timed(f)[0]) for _ in range(repeat)]
+    row.update(interleaved_value_s=min(v for v, _ in pairs), interleaved_wall_s=min(g for _, g in pairs))
+    row["interleaved_ratio"] = row["interleaved_wall_s"] / row["interleaved_value_s"]
 loss = out[0] if mode == "value" else out[0][0]
 per = out[1][1] if mode == "value" else out[0][1][1]
 grad = None if mode == "value" else {k: np.asarray(v).reshape(-1).tolist() for k, v in out[1].items()}
-print(json.dumps({"mode": mode, "n_scalars": n_scalars, "compile_plus_first_s": first, "wall_s": min(times), "loss": float(loss),
-                  "mean_steps": float(np.mean(per["n_steps"])), "max_steps": int(np.max(per["n_steps"])),
-                  "peak_rss_mb": peak_rss_mb(), "grad": grad}))
+row.update(loss=float(loss), mean_steps=float(np.mean(per["n_steps"])), max_steps=int(np.max(per["n_steps"])), peak_rss_mb=peak, grad=grad)
+print(json.dumps(row))
 """
 
 
@@ -625,11 +641,13 @@ TUNING_CONFIGS = ("circle_adaptive", "circle_robust")
 
 
 def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFIGS, modes=("value", "forward", "reverse"),
-                 shapes=("config",), checkpoints="none", timeout: float = 1800.0, on_row=None) -> list[dict]:
+                 shapes=("config",), checkpoints="none", timeout: float = 1800.0, on_row=None, repeat: int = 3) -> list[dict]:
     """The value of the tuning objective against its gradient (forward and reverse mode) on the
-    same batch, each in a new process (compile + first call, the faster of two more calls, peak
-    RSS); ``shapes`` other than "config" re-shape every tuned gain (e.g. "diagonal": more scalars,
-    to find the forward/reverse crossover).  ``horizon`` None: the config's own.  A child that runs
+    same batch, each in a new process (compile + first call, the fastest of ``repeat`` more calls,
+    peak RSS; a gradient's process then also times ``repeat`` value and gradient calls in turn,
+    the "interleaved" ratio, which a shared machine's load changes less); ``shapes`` other than
+    "config" re-shape every tuned gain (e.g. "diagonal": more scalars, to find the
+    forward/reverse crossover).  ``horizon`` None: the config's own.  A child that runs
     longer than ``timeout`` seconds is stopped and recorded as timed out; ``on_row(rows)`` is
     called after every row (to save partial results)."""
     rows = []
@@ -641,7 +659,7 @@ def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFI
                 value = None
                 for mode in modes:
                     try:
-                        res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(h), checkpoints, path, shape],
+                        res = subprocess.run([sys.executable, "-c", _TUNING_CHILD, mode, str(B), str(h), checkpoints, path, shape, str(repeat)],
                                              capture_output=True, text=True, timeout=timeout)
                     except subprocess.TimeoutExpired:
                         rows.append({"mode": mode, "config": name, "B": B, "horizon_s": h, "checkpoints": checkpoints,
@@ -665,7 +683,8 @@ def bench_tuning(batches: list[int], horizon: float | None, configs=TUNING_CONFI
                         on_row(rows)
                     print(f"  {name:16s} B {B:3d} {shape:8s} {mode:8s} ({row['n_scalars']:2d} scalars): {row['wall_s']:.2f}s "
                           f"(first {row['compile_plus_first_s']:.1f}s), peak RSS {row['peak_rss_mb']:.0f} MB"
-                          + (f", {row['ratio_to_value']:.2f}x value" if "ratio_to_value" in row else ""), flush=True)
+                          + (f", {row['ratio_to_value']:.2f}x value" if "ratio_to_value" in row else "")
+                          + (f" ({row['interleaved_ratio']:.2f}x in turn)" if "interleaved_ratio" in row else ""), flush=True)
                 fwd = next((r for r in rows[::-1] if r["config"] == name and r["B"] == B and r["shape"] == shape and r["mode"] == "forward"), None)
                 rev = next((r for r in rows[::-1] if r["config"] == name and r["B"] == B and r["shape"] == shape and r["mode"] == "reverse"), None)
                 if fwd and rev and fwd.get("grad") and rev.get("grad"):
@@ -740,19 +759,21 @@ def write_markdown(path: Path, res: dict) -> None:
         L += ["## Tuning: the objective's gradient against its value (configs/tuning/)", "",
               "Each row in a new process; peak RSS of that process. value: `batch_loss` on the loop's own solver; "
               "forward: forward-mode sensitivities (`jax.jacfwd` through `diffrax.ForwardMode`, same solver); reverse: "
-              "`RecursiveCheckpointAdjoint` on diffrax's Tsit5 for the library's (`checkpoints` none = diffrax's default).", "",
-              "| config | B | horizon [s] | gains | scalars | mode | wall [s] | × value | compile+first [s] | mean/max steps | "
-              "peak RSS [MB] | × value RSS | forward vs reverse |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "`RecursiveCheckpointAdjoint` on diffrax's Tsit5 for the library's (`checkpoints` none = diffrax's default). "
+              "wall: the fastest of the timed calls; × value: against the value's row; in turn: the fastest gradient "
+              "against the fastest value when the gradient's process calls both alternately.", "",
+              "| config | B | horizon [s] | gains | scalars | mode | wall [s] | × value | × value, in turn | compile+first [s] | "
+              "mean/max steps | peak RSS [MB] | × value RSS | forward vs reverse |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in [r for r in res["tuning"] if r["mode"] != "cli"]:
             if "timed_out_after_s" in r:
                 L.append(f"| {r['config']} | {r['B']} | {r['horizon_s']:g} | {r['shape']} | | {r['mode']} | "
-                         f"stopped after {r['timed_out_after_s']:.0f} s | | | | | | |")
+                         f"stopped after {r['timed_out_after_s']:.0f} s | | | | | | | |")
                 continue
             diff = r.get("max_rel_difference_to_reverse")
             L.append(f"| {r.get('config', 'circle_adaptive')} | {r['B']} | {r['horizon_s']:g} | {r.get('shape', 'config')} | "
                      f"{r.get('n_scalars', '')} | {r['mode']} | {r['wall_s']:.2f} | {r.get('ratio_to_value', r.get('ratio_to_forward', 1.0)):.2f} | "
-                     f"{r['compile_plus_first_s']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['peak_rss_mb']:.0f} | "
+                     f"{'' if 'interleaved_ratio' not in r else format(r['interleaved_ratio'], '.2f')} | {r['compile_plus_first_s']:.1f} | {r['mean_steps']:.0f}/{r['max_steps']} | {r['peak_rss_mb']:.0f} | "
                      f"{r.get('rss_ratio_to_value', 1.0):.2f} | {'' if diff is None else f'{diff:.1e}'} |")
         L.append("")
     cli_rows = [r for r in res.get("tuning", []) if r["mode"] == "cli"]
@@ -825,6 +846,8 @@ def main(argv=None):
     p.add_argument("--tuning-batches", default="16,64", help="B of the tuning section")
     p.add_argument("--tuning-configs", default=",".join(TUNING_CONFIGS), help="tuning section: configs/tuning/ names "
                    "(empty: only the `hyriso tune` rows of --tune-cli)")
+    p.add_argument("--tuning-repeat", type=int, default=3, help="tuning section: timed calls per row (the fastest "
+                   "counts), and value/gradient pairs in turn in a gradient's process")
     p.add_argument("--tuning-timeout", type=float, default=1800.0, help="tuning section: seconds per child before it is stopped")
     p.add_argument("--tune-cli", default="circle_adaptive", help="tuning section: `hyriso tune` end to end for these "
                    "configs/tuning/ names ('' for none)")
@@ -900,7 +923,8 @@ def main(argv=None):
 
         res["tuning"] = bench_tuning([2] if args.quick else parse(args.tuning_batches), 1.0 if args.quick else None,
                                      [n for n in args.tuning_configs.split(",") if n], shapes=args.tuning_shapes.split(","),
-                                     timeout=args.tuning_timeout, on_row=save_tuning)
+                                     timeout=args.tuning_timeout, on_row=save_tuning,
+                                     repeat=1 if args.quick else args.tuning_repeat)
         save()
         if args.tune_cli and not args.quick:
             res["tuning"] += [bench_tune_cli(n) for n in args.tune_cli.split(",")]
