@@ -46,6 +46,7 @@ def adjoint_terms(index, ops):
     yN = jax.tree.map(lambda x: x[n], ys)
     cN = yN["cost"]
     failed = (O.solution_status(sol) != 0).astype(sc.q0.dtype)
+    # the terms and their total as objective.solve_costs forms them (which keeps no steps)
     c = {k: jnp.where(jnp.isfinite(v), v, 0.0) for k, v in cN.items()}
     c["boundary"] = O.boundary_gain(sc).astype(sc.q0.dtype)
     total = obj.w_error * c["error"] + obj.w_effort * c["effort"] + obj.w_collision * c["collision"] \

@@ -12,7 +12,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 from hyriso_jax.xla_flags import enable_cpu_loop_kernels
 enable_cpu_loop_kernels()
-import numpy as np, jax.numpy as jnp, equinox as eqx, diffrax
+import jax.numpy as jnp, equinox as eqx
 from jax.flatten_util import ravel_pytree
 from hyriso_jax import tune as T
 from hyriso_jax import objective as O
@@ -27,7 +27,6 @@ x0, unravel = ravel_pytree(y0)
 args = (sc, cost)
 dyn, stat = eqx.partition(args, eqx.is_inexact_array)
 flat_d, unr_d = ravel_pytree(dyn)
-print("state", x0.size, "params", flat_d.size)
 from hyriso_jax.gains import apply_gains
 zf, unr_z = ravel_pytree(z)
 if len(sys.argv) > 2:
@@ -35,6 +34,7 @@ if len(sys.argv) > 2:
     def f(x, d): return ravel_pytree(vector_field(0.1, unravel(x), (apply_gains(sc, unr_z(d), p.specs), cost)))[0]
 else:
     def f(x, d): return ravel_pytree(vector_field(0.1, unravel(x), eqx.combine(unr_d(d), stat)))[0]
+print("state", x0.size, "parameters", flat_d.size)
 N = 20000
 def run(kind):
     @jax.jit
